@@ -3,21 +3,29 @@
 #   make test SANITIZE=address,undefined   unit tests under ASan+UBSan
 #   make WERROR=1                 warnings are errors (CI sets it)
 #   make run NP=4 HOSTFILE=hosts  the demo on 4 ranks
+#   make BUILD_DIR=build/x        objects and programs under build/x
 DEBUG    ?= 0
 SANITIZE ?=
 WERROR   ?= $(if $(CI),1,0)
 NP       ?= 1
 HOSTFILE ?=
 CC       ?= gcc
+BUILD_DIR ?= build
 
 PACKAGES := pocl-opencl-icd ocl-icd-opencl-dev opencl-headers libopenmpi-dev \
             openmpi-bin libpng-dev libopenexr-dev libcmocka-dev libcjson-dev \
             zlib1g-dev clinfo
+# What the tests use beyond that (installed by `make test` only): the real
+# MRI of mricron-data, Debian's python3 (tests call /usr/bin/python3, never
+# the first python3 on PATH), GNU time.  tests/deps.sh checks that every
+# program and absolute path the tests and scripts use comes from a package
+# in these lists (or one every Debian system has).
+TEST_PACKAGES := mricron-data python3 time
 
 ifeq ($(SANITIZE),)
-BUILD    := build
+BUILD    := $(BUILD_DIR)
 else
-BUILD    := build/san
+BUILD    := $(BUILD_DIR)/san
 endif
 
 WARN     := -Wall -Wextra -Wpedantic -Wshadow -Wstrict-prototypes \
@@ -51,24 +59,15 @@ TOOLS    := $(BUILD)/brickwall-prep $(BUILD)/brickwall-info \
 TEST_SRC := $(wildcard tests/test_*.c)
 TESTS    := $(TEST_SRC:tests/%.c=$(BUILD)/tests/%) $(BUILD)/tests/mpi_latency
 
-.PHONY: all deps run test perf clean
+.PHONY: all deps test-deps run test perf clean
 .SECONDARY:
 all: deps $(TOOLS) $(TESTS)
 
 # Checks the system packages; as root installs what is missing.
 deps:
-	@missing=""; for p in $(PACKAGES); do \
-	  dpkg-query -W -f='$${Status}' $$p 2>/dev/null | grep -q 'ok installed' || missing="$$missing $$p"; \
-	done; \
-	if [ -n "$$missing" ]; then \
-	  if [ "$$(id -u)" = 0 ]; then \
-	    echo "installing:$$missing"; \
-	    (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $$missing) >/dev/null || \
-	      { echo "apt-get install failed for:$$missing"; exit 1; }; \
-	  else \
-	    echo "missing packages; run: sudo apt-get install -y$$missing"; exit 1; \
-	  fi; \
-	fi
+	@PKGS="$(PACKAGES)" sh tools/install.sh
+test-deps: deps
+	@PKGS="$(TEST_PACKAGES)" sh tools/install.sh
 
 $(LIB): $(LIB_OBJ)
 	@mkdir -p $(dir $@)
@@ -112,7 +111,7 @@ $(BUILD)/tests/%: tests/%.c $(LIB) | deps
 
 # The whole suite: unit tests (cmocka), then the tool and MPI scripts.
 # With SANITIZE set, the unit tests only (under the sanitizers).
-test: all
+test: all test-deps
 	@BUILD=$(BUILD) SANITIZE=$(SANITIZE) UNIT_ONLY=$(if $(SANITIZE),1,0) sh tests/run.sh
 
 run: all

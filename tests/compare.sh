@@ -17,10 +17,7 @@ if [ ! -x "$COMPARE" ]; then
     echo "FAIL compare: $COMPARE is not built"
     exit 1
 fi
-if ! command -v python3 >/dev/null 2>&1; then
-    echo "SKIP compare: python3 not found"
-    exit 77
-fi
+PY=${PYTHON:-/usr/bin/python3}   # Debian's (make test installs it)
 
 T=$(mktemp -d /tmp/compare_sh.XXXXXX) || exit 1
 trap 'rm -rf "$T"' EXIT
@@ -117,7 +114,7 @@ elif cmd == "pool":
           % (math.sqrt(mse), fmt_psnr(mse), best[0], best[1]))
 EOF
 
-gen() { python3 "$T/gen.py" "$@"; }
+gen() { "$PY" "$T/gen.py" "$@"; }
 
 # Runs brickwall-compare; stdout in $T/out, stderr in $T/err, status in $rc.
 run() {

@@ -10,7 +10,7 @@
 BUILD=${BUILD:-build}
 PREP=$BUILD/brickwall-prep
 INFO=$BUILD/brickwall-info
-MKVOL="python3 tests/lib/mkvol.py"
+MKVOL="${PYTHON:-/usr/bin/python3} tests/lib/mkvol.py"
 
 npass=0
 nfail=0
@@ -493,13 +493,8 @@ rm -rf "$K" "$K".tmp.*
 # ---- 6. memory ------------------------------------------------------------------
 
 M=$T/mem.store
-if [ -x /usr/bin/time ]; then
-  /usr/bin/time -f '%M' -o "$T/time.out" "$PREP" --synthetic gradient:512 --mem 64M -o "$M" --quiet > "$T/mem.out" 2> "$T/mem.err"
-  rc=$?
-else
-  "$PREP" --synthetic gradient:512 --mem 64M -o "$M" --quiet > "$T/mem.out" 2> "$T/mem.err"
-  rc=$?
-fi
+/usr/bin/time -f '%M' -o "$T/time.out" "$PREP" --synthetic gradient:512 --mem 64M -o "$M" --quiet > "$T/mem.out" 2> "$T/mem.err"
+rc=$?
 rss=$(sed -n 's/.*peak RSS \([0-9][0-9]*\)\(\.[0-9]*\)\{0,1\} MiB.*/\1/p' "$T/mem.out")
 if [ "$rc" -ne 0 ]; then
   fail mem_64M "exit $rc: $(head -n 1 "$T/mem.err")"
@@ -510,13 +505,11 @@ elif [ "$rss" -ge 128 ]; then
 else
   pass mem_64M
 fi
-if [ -x /usr/bin/time ]; then
-  kb=$(tail -n 1 "$T/time.out")
-  if [ -n "$kb" ] && [ "$kb" -lt $((128 * 1024)) ]; then
-    pass mem_64M_time
-  else
-    fail mem_64M_time "/usr/bin/time max RSS '$kb' KiB >= 128 MiB"
-  fi
+kb=$(tail -n 1 "$T/time.out")
+if [ -n "$kb" ] && [ "$kb" -lt $((128 * 1024)) ]; then
+  pass mem_64M_time
+else
+  fail mem_64M_time "/usr/bin/time max RSS '$kb' KiB >= 128 MiB"
 fi
 # The store made under the tight budget is still complete and correct.
 if "$INFO" "$M" --verify > /dev/null 2>&1 && [ "$(level_table "$M")" = "64x64x64 128x128x128 256x256x256 512x512x512" ]; then

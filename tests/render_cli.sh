@@ -47,7 +47,7 @@ $R --store "$T/ml" --wall 2x2 --frames 2 --png16 --exr --mosaic-bezels --out "$T
 $R --store "$T/ml" --wall 2x2 --frames 2 --mosaic --out "$T/b" --quiet > /dev/null 2>&1
 n=$(ls "$T/a"/tile_c*_r*_0000[01].png "$T/a"/tile_c*_r*_0000[01].exr 2>/dev/null | wc -l)
 [ "$n" -eq 16 ] && ok "8 PNG + 8 EXR tiles named tile_c{col}_r{row}_{frame:05d}" || bad "tile files: $n"
-python3 - "$T" <<'PY' && ok "16-bit PNGs; mosaics equal the 8-bit tiles, bezels grey" || bad "mosaic/png16 check"
+"${PYTHON:-/usr/bin/python3}" - "$T" <<'PY' && ok "16-bit PNGs; mosaics equal the 8-bit tiles, bezels grey" || bad "mosaic/png16 check"
 import sys, zlib, struct
 T = sys.argv[1]
 def read(p):

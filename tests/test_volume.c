@@ -772,8 +772,9 @@ static void test_real_ch2better(void **state)
     uint64_t sum = 0;
     int max = 0;
     (void)state;
+    /* make test installs mricron-data: a missing file is a failure */
     if (access(path, R_OK) != 0)
-        skip();
+        fail_msg("%s missing (Debian package mricron-data)", path);
     v = vol_open(&o);
     assert_non_null(v);
     info = vol_info(v);

@@ -32,6 +32,14 @@ static int ensure_miss_cap(struct renderer *r, int64_t n)
     return 0;
 }
 
+double render_default_ert(int png16, int exr)
+{
+    double q = png16 ? 1.0 / 65535.0 : 1.0 / 255.0;
+    if (exr && ldexp(1.0, -11) < q)
+        q = ldexp(1.0, -11);
+    return 1.0 - q / 2.0;
+}
+
 double render_s0(const struct oct_layout *lay)
 {
     return fmin(lay->spacing[0], fmin(lay->spacing[1], lay->spacing[2]));

@@ -62,6 +62,13 @@ int renderer_tile(struct renderer *r, const struct view *v, int64_t x0, int64_t 
 /* The level-spacing convention: sample spacing in depth for level l at
  * sampling F (smallest voxel width of l / F), and s0 (smallest finest
  * spacing). */
+/* Default early-ray-termination opacity for the outputs written: a ray
+ * stops once the light it could still gather (1 - alpha) is below half the
+ * quantum q of the finest output -- 8-bit PNG 1/255, 16-bit PNG 1/65535,
+ * half-float EXR 2^-11 (its step just below 1) -- so that stopping cannot
+ * change an output value by more than half a step: 1 - q/2. */
+double render_default_ert(int png16, int exr);
+
 double render_sample_step(const struct oct_layout *lay, int level, double sampling);
 double render_s0(const struct oct_layout *lay);
 

@@ -53,7 +53,9 @@ static void usage(FILE *f)
         "  --max-frames M       render only the first M of the K frames (default all)\n"
         "  --level L            octree level drawn, 0 = root (default: the finest)\n"
         "  --sampling F         samples per voxel of the level drawn (default 1)\n"
-        "  --ert A              early ray termination opacity (default 0.99; 1 = off)\n"
+        "  --ert A              early ray termination opacity (default 1 - q/2 for the\n"
+        "                       finest output quantum q: 8-bit PNG 0.99804, 16-bit PNG\n"
+        "                       0.9999924, with --exr 0.99976; 1 = off)\n"
         "  --no-empty-skip      draw bricks that are transparent under the TF\n"
         "  --device N           OpenCL device index (default: $BRICKWALL_DEVICE, else 0)\n"
         "  --device-bricks M    image, buffer or auto (default auto: buffer on CPUs)\n"
@@ -95,7 +97,7 @@ static int parse_args(int argc, char **argv, struct args *a)
     a->frames = 1;
     a->level = -1;
     a->sampling = 1;
-    a->ert = 0.99;
+    a->ert = -1;   /* chosen from the outputs below */
     a->device = -1;
     a->device_mem = (size_t)512 << 20;
     a->ram_mem = (size_t)1 << 30;
@@ -181,6 +183,8 @@ static int parse_args(int argc, char **argv, struct args *a)
     }
     if (optind < argc)
         return bw_error(BW_EARG, "unexpected argument '%s' (see --help)", argv[optind]);
+    if (a->ert < 0)
+        a->ert = render_default_ert(a->png16, a->exr);
     if (!a->store)
         return bw_error(BW_EARG, "--store is required (see --help)");
     if (!a->out)

@@ -380,6 +380,45 @@ static void test_empty_space_skipping(void **state)
     store_close(s);
 }
 
+/* The default early termination (1 - q/2 for the output quantum q) changes
+ * no pixel by more than q/2 against no termination at all, and 0.99 (the
+ * old default) changes some by more than an 8-bit step. */
+static void test_default_ert(void **state)
+{
+    (void)state;
+    assert_true(fabs(render_default_ert(0, 0) - (1.0 - 0.5 / 255.0)) < 1e-15);
+    assert_true(fabs(render_default_ert(1, 0) - (1.0 - 0.5 / 65535.0)) < 1e-15);
+    assert_true(fabs(render_default_ert(0, 1) - (1.0 - ldexp(1.0, -12))) < 1e-15);
+    assert_true(fabs(render_default_ert(1, 1) - (1.0 - 0.5 / 65535.0)) < 1e-15);
+    struct store *s = make_store("demo:40", 16);
+    struct tf tf = the_tf(s, "ct-bone");
+    struct cam c = {"oblique", 35, 25, 1.4, 0, {0}, {0}};
+    struct view v;
+    make_view(s, &c, 48, 40, &v);
+    struct image *full = render(s, &tf, &v, 0, 0, 48, 40, &R1, NULL);
+    const double q[2] = {1.0 / 255.0, 1.0 / 65535.0};
+    for (int bits16 = 0; bits16 < 2; bits16++) {
+        struct rset rs = R1;
+        rs.ert = render_default_ert(bits16, 0);
+        struct image *im = render(s, &tf, &v, 0, 0, 48, 40, &rs, NULL);
+        double d = max_abs(im, full);
+        print_message("ert %.8f: max abs %.3g against no termination (bound %.3g)\n", rs.ert, d,
+                      q[bits16] / 2);
+        assert_true(d <= q[bits16] / 2 + 1e-6);
+        image_free(im);
+    }
+    struct rset old = R1;
+    old.ert = 0.99;
+    struct image *im = render(s, &tf, &v, 0, 0, 48, 40, &old, NULL);
+    double d = max_abs(im, full);
+    print_message("ert 0.99: max abs %.3g\n", d);
+    assert_true(d > 1.0 / 255.0);
+    image_free(im);
+    image_free(full);
+    tf_free(&tf);
+    store_close(s);
+}
+
 int main(void)
 {
     const struct CMUnitTest tests[] = {
@@ -389,6 +428,7 @@ int main(void)
         cmocka_unit_test(test_image_and_buffer_bricks),
         cmocka_unit_test(test_edge_cases),
         cmocka_unit_test(test_empty_space_skipping),
+        cmocka_unit_test(test_default_ert),
     };
     return cmocka_run_group_tests(tests, setup, teardown);
 }

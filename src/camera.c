@@ -163,6 +163,15 @@ static int parse_json(const char *path, const cJSON *root, struct camera *c)
     return check_explicit(path, c);
 }
 
+int camera_parse_json(const char *what, const cJSON *obj, struct camera *c)
+{
+    struct camera tmp;
+    int rc = parse_json(what, obj, &tmp);
+    if (rc == 0)
+        *c = tmp;
+    return rc;
+}
+
 /* Parses the part after "orbit:" (a writable copy). */
 static int parse_orbit(const char *spec, char *list, struct camera *c)
 {
@@ -263,12 +272,8 @@ int camera_parse(const char *spec, struct camera *c)
                       "camera '%s': not an orbit spec "
                       "(orbit:azimuth=A,elevation=E,distance=D) and cannot "
                       "open file: %s", spec, strerror(open_errno));
-    if (rc == 0) {
-        struct camera tmp;
-        rc = parse_json(spec, root, &tmp);
-        if (rc == 0)
-            *c = tmp;
-    }
+    if (rc == 0)
+        rc = camera_parse_json(spec, root, c);
     cJSON_Delete(root);
     return rc;
 }

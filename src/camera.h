@@ -18,6 +18,8 @@
 
 #include <stdint.h>
 
+struct cJSON;
+
 struct camera {
     int orbit;                 /* 1: orbit spec, 0: explicit */
     double position[3], focal_point[3], view_up[3];
@@ -38,6 +40,12 @@ struct view {
  * 0, or a negative BW_E* code with a message naming file, field, value
  * (a zero-length view direction or a view_up parallel to it is an error). */
 int camera_parse(const char *spec, struct camera *c);
+
+/* The JSON half of camera_parse: obj is the parsed camera object (a file's
+ * content, or one arriving inline); what names it in messages.  On success
+ * *c is an explicit camera; on failure *c is untouched. */
+int camera_parse_json(const char *what, const struct cJSON *obj,
+                      struct camera *c);
 
 /* Resolves c for frame of nframes (nframes <= 1: no animation) against the
  * volume box and a canvas of W x H pixels.  view_angle: the camera's if

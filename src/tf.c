@@ -268,6 +268,16 @@ out:
     return rc;
 }
 
+int tf_parse_json(const char *what, const cJSON *root, struct tf *tf)
+{
+    int rc;
+    memset(tf, 0, sizeof *tf);
+    rc = parse_paraview(what, root, tf);
+    if (rc)
+        tf_free(tf);
+    return rc;
+}
+
 int tf_parse(const char *spec, struct tf *tf)
 {
     cJSON *root = NULL;
@@ -304,7 +314,7 @@ int tf_parse(const char *spec, struct tf *tf)
                       "cool-warm) and cannot open file: %s", spec,
                       strerror(open_errno));
     if (rc == 0)
-        rc = parse_paraview(spec, root, tf);
+        rc = tf_parse_json(spec, root, tf);
     if (rc)
         tf_free(tf);
     cJSON_Delete(root);

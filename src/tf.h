@@ -14,6 +14,8 @@
 
 #include "bw.h"
 
+struct cJSON;
+
 #define TF_LMIN (-1.0e30)
 #define TF_TABLE_N16 4096     /* entries of a u16 table */
 
@@ -36,6 +38,11 @@ struct tf {
  * Name).  A file without Points gets a linear ramp 0..1 over its RGB range.
  * 0, or a negative BW_E* with a message naming the file, field, value. */
 int tf_parse(const char *spec, struct tf *tf);
+/* The JSON half of tf_parse: root is a parsed ParaView colour map (the
+ * exported one-element array or the object itself); what names it in
+ * messages and is the name when the map has no Name.  On failure *tf is
+ * left empty (nothing to free). */
+int tf_parse_json(const char *what, const struct cJSON *root, struct tf *tf);
 void tf_free(struct tf *tf);
 /* Linearly rescales every point so the TF spans [lo, hi]. */
 void tf_rescale(struct tf *tf, double lo, double hi);

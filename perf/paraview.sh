@@ -134,12 +134,13 @@ run_bw() {
     "$B/brickwall-render" --store "$S" --wall "$WALL" --camera "$CAM" \
         --tf rainbow --out "$BW" --frames 360 --max-frames $((REPEATS + 1)) \
         --stats "$BW/stats.csv" --quiet
-    awk -F, 'NR == 2 { print $22 }' "$BW/stats.csv" >> "$T.brickwall.first"
-    awk -F, 'NR > 2 { print $22 }' "$BW/stats.csv" >> "$T.brickwall.frames"
-    awk -F, 'NR > 2 { print $22 - $21 }' "$BW/stats.csv" \
+    sh tools/csvcol.sh "$BW/stats.csv" frame_s write_s > "$BW/times.csv"
+    awk -F, 'NR == 1 { print $1 }' "$BW/times.csv" >> "$T.brickwall.first"
+    awk -F, 'NR > 1 { print $1 }' "$BW/times.csv" >> "$T.brickwall.frames"
+    awk -F, 'NR > 1 { print $1 - $2 }' "$BW/times.csv" \
         >> "$T.brickwall.nowrite"
     echo "paraview.sh: $TAG round $r brickwall frame_s:" \
-         "$(awk -F, 'NR > 1 { printf " %s", $22 }' "$BW/stats.csv")"
+         "$(awk -F, '{ printf " %s", $1 }' "$BW/times.csv")"
 }
 
 ROWS=$WORK/rows.csv

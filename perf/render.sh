@@ -41,11 +41,12 @@ for n in $SIZES; do
         "$BUILD/brickwall-render" --store "$WORK/demo${n}_b$b" --wall "$WORK/wall$px.json" --camera $CAM \
           --tf rainbow --frames 360 --max-frames 3 --ert 1 --no-empty-skip --device-bricks $mode \
           --out "$WORK/out" --stats "$st" --quiet >/dev/null
-        awk -F, -v n=$n -v px=$px -v b=$b -v m=$mode -v s=$samples -v p=$probe 'NR > 2 {
-            fr += $22; cu += $16; fe += $17; up += $18; k += $19; w += $21; c++ }
+        sh tools/csvcol.sh "$st" frame_s cull_s fetch_s upload_s kernel_s write_s |
+        awk -F, -v n=$n -v px=$px -v b=$b -v m=$mode -v s=$samples -v p=$probe 'NR > 1 {
+            fr += $1; cu += $2; fe += $3; up += $4; k += $5; w += $6; c++ }
           END { fr /= c; cu /= c; fe /= c; up /= c; k /= c; w /= c;
             printf "%d^3,%dx%d,%d,%s,%.4f,%.5f,%.5f,%.5f,%.4f,%.4f,%d,%.0f,%.0f,%.3f\n",
-              n, px, px, b, m, fr, cu, fe, up, k, w, s, s / k, p, (s / k) / p }' "$st" | tee -a "$out"
+              n, px, px, b, m, fr, cu, fe, up, k, w, s, s / k, p, (s / k) / p }' | tee -a "$out"
         rm -rf "$WORK/out"
       done
     done

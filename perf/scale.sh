@@ -13,7 +13,7 @@
 # perf/results/scale.csv (one row per configuration, per-rank values are
 # medians over ranks of the per-frame means; bytes are the first, cold frame's)
 # and the raw --stats files to
-# perf/results/scale/.
+# perf/results/scale/.  Stats columns are read by name (tools/csvcol.sh).
 set -e
 BUILD=${BUILD:-build}
 N=${SCALE_N:-1024}
@@ -49,8 +49,9 @@ levels_of() { "$BUILD/brickwall-info" "$1" | awk '/^levels/ {print $2}'; }
 
 summarise() {  # stats.csv -> "frame_s_median per_rank_bytes_median per_rank_bytes_max"
   # bytes: the first (cold) frame's remote + disk bytes of each rank with tiles
-  awk -F, 'NR > 1 && $3 > 0 { f[$2] += $22; n[$2]++; if ($1 == 0) b[$2] = $11 + $14 }
-    END { for (r in n) { print f[r] / n[r], b[r] } }' "$1" |
+  sh tools/csvcol.sh "$1" frame rank tiles frame_s remote_bytes disk_bytes |
+  awk -F, '$3 > 0 { f[$2] += $4; n[$2]++; if ($1 == 0) b[$2] = $5 + $6 }
+    END { for (r in n) { print f[r] / n[r], b[r] } }' |
   sort -g | awk '{ t[NR] = $1; by[NR] = $2; if ($2 > m) m = $2 }
     END { printf "%.3f %.0f %.0f\n", t[int((NR + 1) / 2)], by[int((NR + 1) / 2)], m }'
 }
@@ -66,7 +67,7 @@ for b in $BRICKS; do
         --camera orbit:azimuth=30,elevation=20 --tf rainbow --level "$lv" --frames "$FRAMES" \
         --ram-mem "$RAM" --device-mem "$DEV" --out "$WORK/out" --stats "$st" --quiet >/dev/null 2>&1 || { echo "run failed: b=$b $w np=$np" >&2; continue; }
       set -- $(summarise "$st")
-      total=$(awk -F, 'NR > 1 {t += $11 + $14} END {printf "%.0f", t}' "$st")
+      total=$(sh tools/csvcol.sh "$st" remote_bytes disk_bytes | awk -F, '{t += $1 + $2} END {printf "%.0f", t}')
       echo "traffic,$b,$w,$(wall_mp "$w"),$lv,$np,$FRAMES,$1,$2,$3,$total,$RAM,$DEV" | tee -a "$out"
       rm -rf "$WORK/out"
     done
@@ -82,7 +83,8 @@ L=$(levels_of "$WORK/g64")
 sh tools/mpirun.sh 4 "$BUILD/brickwall-render" --store "$WORK/g64" --wall "$WORK/4mp.json" \
   --camera orbit:azimuth=30,elevation=20 --frames 180 --tf rainbow --level $((L - 3)) \
   --ram-mem "$RAM" --device-mem 256M --out "$WORK/out" --stats "$st" --quiet --max-frames "$CF" >/dev/null 2>&1 || true
-awk -F, 'NR > 1 {b[$1] += $11 + $14} END {for (f = 0; (f in b); f++) printf "%d,%.0f,%.4f\n", f, b[f], b[0] ? b[f] / b[0] : 0}' "$st" |
+sh tools/csvcol.sh "$st" frame remote_bytes disk_bytes |
+  awk -F, '{b[$1] += $2 + $3} END {for (f = 0; (f in b); f++) printf "%d,%.0f,%.4f\n", f, b[f], b[0] ? b[f] / b[0] : 0}' |
   tee -a perf/results/coherence.csv
 rm -rf "$WORK/out"
 
@@ -94,7 +96,8 @@ sh tools/mpirun.sh 4 "$BUILD/brickwall-render" --store "$WORK/g64" --wall lambda
   --camera orbit:azimuth=30,elevation=20 --tf rainbow --level "$lv" --frames 1 \
   --ram-mem "$RAM" --device-mem "$DEV" --out "$WORK/out" --stats "$st" --quiet >/dev/null 2>&1 || echo "worst case failed" >&2
 echo "stage,seconds_all_ranks" > perf/results/worst_case.csv
-awk -F, 'NR > 1 {c += $16; f += $17; u += $18; k += $19; rb += $20; w += $21; t = $22 > t ? $22 : t; by += $11 + $14; d += $5}
-  END {printf "cull,%.3f\nfetch,%.3f\nupload,%.3f\nkernel,%.3f\nreadback,%.3f\nwrite,%.3f\nframe_slowest_rank,%.3f\nbytes_fetched,%.0f\nbricks_drawn,%d\n", c, f, u, k, rb, w, t, by, d}' "$st" |
+sh tools/csvcol.sh "$st" cull_s fetch_s upload_s kernel_s readback_s write_s frame_s remote_bytes disk_bytes bricks_drawn |
+  awk -F, '{c += $1; f += $2; u += $3; k += $4; rb += $5; w += $6; t = $7 > t ? $7 : t; by += $8 + $9; d += $10}
+  END {printf "cull,%.3f\nfetch,%.3f\nupload,%.3f\nkernel,%.3f\nreadback,%.3f\nwrite,%.3f\nframe_slowest_rank,%.3f\nbytes_fetched,%.0f\nbricks_drawn,%d\n", c, f, u, k, rb, w, t, by, d}' |
   tee -a perf/results/worst_case.csv
 rm -rf "$WORK/out"

@@ -80,9 +80,9 @@ if run 4 $B --out "$T/big4" --ram-mem 16M --device-mem 8M --stats "$T/big4.csv" 
   same_big=1
   for f in "$T/big1"/*.png; do cmp -s "$f" "$T/big4/$(basename "$f")" || same_big=0; done
   [ $same_big = 1 ] && ok "512^3, 4 ranks, 16M RAM + 8M device each: identical to 1 rank" || bad "512^3 budgets: images differ"
-  anon=$(awk -F, 'NR > 1 && $24 > m {m = $24} END {print m + 0}' "$T/big4.csv")
-  peak=$(awk -F, 'NR > 1 && $23 > m {m = $23} END {print m + 0}' "$T/big4.csv")
-  gets=$(awk -F, 'NR > 1 {g += $10} END {print g + 0}' "$T/big4.csv")
+  anon=$(sh tools/csvcol.sh "$T/big4.csv" anon_rss_mib | awk '$1 > m {m = $1} END {print m + 0}')
+  peak=$(sh tools/csvcol.sh "$T/big4.csv" peak_rss_mib | awk '$1 > m {m = $1} END {print m + 0}')
+  gets=$(sh tools/csvcol.sh "$T/big4.csv" remote_gets | awk '{g += $1} END {print g + 0}')
   lim=$((16 + 8 + OVERHEAD_MIB))
   awk -v w="$anon" -v l="$lim" 'BEGIN {exit !(w > 0 && w <= l)}' && ok "anonymous RSS ${anon} MiB <= ${lim} MiB (budgets 24 + overhead $OVERHEAD_MIB; peak RSS $peak MiB); $gets remote Gets" \
     || bad "anonymous RSS ${anon} MiB > ${lim} MiB"
@@ -94,7 +94,8 @@ fi
 # renders nothing but owns shard 4; the picture needs its bricks (it is
 # identical), yet its cache counters stay zero.
 if run 5 $R --store "$T/s8" --out "$T/spare" --stats "$T/spare.csv" > "$T/spare.log" 2>&1 && same "$T/spare"; then
-  row=$(awk -F, 'NR > 1 && $2 == 4 {print $3, $6 + $7 + $8 + $9 + $10 + $12 + $13}' "$T/spare.csv" | sort -u)
+  row=$(sh tools/csvcol.sh "$T/spare.csv" rank tiles dev_hits dev_misses ram_hits ram_misses remote_gets remote_bytes disk_reads disk_bytes |
+        awk -F, '$1 == 4 {print $2, $3 + $4 + $5 + $6 + $7 + $8 + $9 + $10}' | sort -u)
   [ "$row" = "0 0" ] && ok "spare rank 4 served shard 4 with untouched caches" || bad "spare rank stats: $row"
 else
   bad "5 ranks, 4 tiles"; tail -5 "$T/spare.log"

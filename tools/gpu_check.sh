@@ -29,6 +29,6 @@ rm -f "$T"/img/*.png "$T"/buf/*.png "$T"/cpu/*.png
 echo "GPU image vs GPU buffer:"; build/brickwall-compare "$T/img" "$T/buf" | tail -1
 echo "GPU buffer vs PoCL buffer:"; build/brickwall-compare "$T/buf" "$T/cpu" | tail -1
 build/brickwall-compare "$T/img" "$T/buf" --max-abs 4e-3 >/dev/null && echo "PASS image vs buffer within 4e-3" || { echo "FAIL image vs buffer"; fail=1; }
-echo "frame seconds (image, buffer, PoCL):"; for f in img buf cpu; do awk -F, 'NR == 2 {print $22}' "$T/$f.csv"; done
+echo "frame seconds (image, buffer, PoCL):"; for f in img buf cpu; do sh tools/csvcol.sh "$T/$f.csv" frame_s | awk 'NR == 1'; done
 rm -rf "$T"
 exit $fail

@@ -12,7 +12,7 @@ HOSTFILE ?=
 CC       ?= gcc
 BUILD_DIR ?= build
 
-PACKAGES := pocl-opencl-icd ocl-icd-opencl-dev opencl-headers libopenmpi-dev \
+PACKAGES := gcc make pocl-opencl-icd ocl-icd-opencl-dev opencl-headers libopenmpi-dev \
             openmpi-bin libpng-dev libopenexr-dev libcmocka-dev libcjson-dev \
             zlib1g-dev clinfo
 # What the tests use beyond that (installed by `make test` only): the real

@@ -45,6 +45,7 @@
 # Needs pvbatch and xvfb-run; without them prints why and exits 0 writing
 # nothing (this is not part of make test).  Run from the repository root
 # after make.
+# deps: optional pvbatch xvfb-run -- Debian: apt-get install paraview xvfb
 set -eu
 
 cd "$(dirname "$0")/.."

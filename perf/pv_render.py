@@ -35,6 +35,7 @@ model as brickwall's with unit distance = s0.  With --cells the voxels are
 cell data of an (N+1)^3-point grid at origin 0: the box is then [0, N] as
 brickwall's (point data at origin 0.5 spans only [0.5, N-0.5]).
 """
+# deps: optional paraview vtkmodules numpy -- ParaView's Python (pvbatch)
 import argparse
 import json
 import statistics

@@ -3,6 +3,7 @@
 # samples/s, against the ceiling probe (perf/raymarch: hand-written AVX-512
 # C over the same volume, rays and lattice) and, when pvbatch exists, against
 # ParaView 5.11 (perf/paraview.sh).
+# deps: optional pvbatch -- probed; without it the comparison is skipped
 #
 # Volumes RENDER_SIZES (default "256 512") of the 16-bit demo scene, images
 # RENDER_IMAGES (default "1024 2048": 1 and 4 MP, square), bricks

@@ -13,6 +13,7 @@
 #   BRICKWALL_LAUNCHER=srun            Slurm: srun -n NP (the default inside an
 #                                      allocation; BRICKWALL_LAUNCHER=mpirun
 #                                      keeps mpirun there)
+# deps: optional srun -- Slurm's, present only on a Slurm cluster
 #
 # As root Open MPI needs --allow-run-as-root; with more ranks than cores,
 # --oversubscribe.  PoCL's threads per rank are capped so that the ranks on a

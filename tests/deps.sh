@@ -62,16 +62,18 @@ expect "path in a C string" '^tests/fix\.c:7: path /usr/share/nothing/c-here: do
 expect "module of a .py file" '^tests/lib/m\.py:3: module nosuchmodule_depcheck_py: '
 expect "path in a Python string" '^tests/lib/m\.py:4: path /usr/share/nothing/py-here: does not exist'
 expect "make's \$(CC) in a recipe is cc, from gcc" '^Makefile:8: program cc: from gcc'
+expect "program missing, in a sourced tests/lib file" '^tests/lib/h\.sh:2: program nosuchprogram_depcheck: not found on Debian'"'"'s PATH'
 expect "listed package not installed" '^Makefile:4: package no-such-package-depcheck: in TEST_PACKAGES but not installed'
 # ... and nothing else: not the awk program, the heredoc text, the function
-# call, "$BUILD/..." or build/..., the optional probe, perf/'s mpirun, a
-# comment in C, the sibling module, json or /usr/bin/env
+# call, the sourced file's function, "$BUILD/..." or build/..., the
+# optional probe, perf/'s mpirun, a comment in C, the sibling module, json
+# or /usr/bin/env
 n=$(grep -c -v '^deps: ' "$T/fix.out")
 last=$(tail -n 1 "$T/fix.out")
-if [ "$n" -eq 13 ] && [ "$last" = "deps: 15 programs, 6 paths, 4 modules checked, 13 problems" ]; then
-  ok "fixture: 13 problems and no others ($last)"
+if [ "$n" -eq 14 ] && [ "$last" = "deps: 16 programs, 6 paths, 4 modules checked, 14 problems" ]; then
+  ok "fixture: 14 problems and no others ($last)"
 else
-  bad "fixture: $n problem lines, summary '$last' (expected 13, 15 programs, 6 paths, 4 modules)"
+  bad "fixture: $n problem lines, summary '$last' (expected 14, 16 programs, 6 paths, 4 modules)"
   sed 's/^/  | /' "$T/fix.out"
 fi
 

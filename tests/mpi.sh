@@ -16,6 +16,8 @@ R="$BUILD/brickwall-render --wall tests/data/wall_small.json --camera orbit:azim
 for s in 1 3 8; do
   "$BUILD/brickwall-prep" --synthetic demo:48 --brick 16 --shards $s -o "$T/s$s" --quiet >/dev/null || bad "prep shards $s"
 done
+. tests/lib/device.sh
+need_device mpi "$T/s1"   # no device: exit 1 (77 under BRICKWALL_NO_DEVICE=1)
 $R --store "$T/s1" --out "$T/ref" > /dev/null 2>&1 || bad "reference render"
 n_ref=$(ls "$T/ref"/*.png | wc -l)
 [ "$n_ref" -eq 12 ] && ok "reference: 4 tiles x 3 frames" || bad "reference has $n_ref tiles"

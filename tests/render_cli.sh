@@ -10,6 +10,8 @@ bad() { fail=$((fail + 1)); echo "FAIL $1"; }
 R=$BUILD/brickwall-render
 
 "$BUILD/brickwall-prep" --synthetic marschner-lobb:40 --brick 16 --shards 2 -o "$T/ml" --quiet >/dev/null || bad "prep"
+. tests/lib/device.sh
+need_device render_cli "$T/ml"   # no device: exit 1 (77 under BRICKWALL_NO_DEVICE=1)
 
 # --help lists every option with its default
 help=$($R --help); rc=$?

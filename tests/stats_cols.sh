@@ -62,8 +62,10 @@ if [ -x "$BUILD/brickwall-render" ] && [ -x "$BUILD/brickwall-prep" ]; then
     bad "render for the stats file: $(head -1 "$T/render.err")"
   fi
 else
-  echo "SKIP the renderer's header: $BUILD/brickwall-render not built"
+  skipped="the renderer's header: $BUILD/brickwall-render not built"
 fi
 
 echo "stats_cols: $pass passed, $fail failed"
-[ $fail -eq 0 ]
+[ $fail -eq 0 ] || exit 1
+# run.sh's convention: exit 77, the reason on the last line
+[ -z "${skipped:-}" ] || { echo "SKIP $skipped"; exit 77; }

@@ -443,12 +443,12 @@ struct env {
 };
 static struct env G;
 
+/* main() runs no test without a device (it fails, or exits 77 under
+ * BRICKWALL_NO_DEVICE=1), so here a missing device is a failure. */
 #define NEED_CL()                                                          \
     do {                                                                   \
-        if (!G.ok) {                                                       \
-            print_message("skipped: %s\n", G.why);                         \
-            skip();                                                        \
-        }                                                                  \
+        if (!G.ok)                                                         \
+            fail_msg("no OpenCL device: %s", G.why);                       \
     } while (0)
 
 #define NEED_IMAGES()                                                      \
@@ -1577,5 +1577,24 @@ int main(void)
         cmocka_unit_test(test_devcache_lru),
         cmocka_unit_test(test_devcache_keeps_previous),
     };
-    return cmocka_run_group_tests(tests, setup, teardown);
+    /* Set up once, before any test: no device is a failure, unless
+     * BRICKWALL_NO_DEVICE=1 says this machine has none (exit 77: run.sh's
+     * skip, itself a failure under CI). */
+    if (setup(NULL) != 0) {
+        teardown(NULL);
+        return 1;
+    }
+    if (!G.ok) {
+        const char *nd = getenv("BRICKWALL_NO_DEVICE");
+        teardown(NULL);
+        if (nd && strcmp(nd, "1") == 0) {
+            printf("test_cl: %s\nSKIP: BRICKWALL_NO_DEVICE=1, no OpenCL device\n", G.why);
+            return 77;
+        }
+        fprintf(stderr, "test_cl: FAIL: %s; install an OpenCL driver (make installs "
+                        "pocl-opencl-icd), or set BRICKWALL_NO_DEVICE=1 on a machine "
+                        "without one\n", G.why);
+        return 1;
+    }
+    return cmocka_run_group_tests(tests, NULL, teardown);
 }

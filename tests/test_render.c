@@ -430,5 +430,22 @@ int main(void)
         cmocka_unit_test(test_empty_space_skipping),
         cmocka_unit_test(test_default_ert),
     };
+    /* No OpenCL device is a failure, unless BRICKWALL_NO_DEVICE=1 says this
+     * machine has none (exit 77: run.sh's skip, itself a failure under CI). */
+    struct bwcl_opts probe = {-1, BWCL_AUTO, BW_U16};
+    struct bwcl *cl = bwcl_create(&probe);
+    if (!cl && strncmp(bw_errmsg(), "no OpenCL", 9) == 0) {
+        const char *nd = getenv("BRICKWALL_NO_DEVICE");
+        if (nd && strcmp(nd, "1") == 0) {
+            printf("test_render: %s\nSKIP: BRICKWALL_NO_DEVICE=1, no OpenCL device\n",
+                   bw_errmsg());
+            return 77;
+        }
+        fprintf(stderr, "test_render: FAIL: %s; install an OpenCL driver (make installs "
+                        "pocl-opencl-icd), or set BRICKWALL_NO_DEVICE=1 on a machine "
+                        "without one\n", bw_errmsg());
+        return 1;
+    }
+    bwcl_destroy(cl);   /* any other error: the tests say it */
     return cmocka_run_group_tests(tests, setup, teardown);
 }

@@ -7,7 +7,7 @@ Run by tests/deps.sh (under /usr/bin/python3, standard library only):
     /usr/bin/python3 tests/lib/depcheck.py [--root DIR] [--path P] [-v]
 
 What is read (relative to --root, the repository by default): tests/*.sh,
-tests/lib/*.py, tests/*.c, perf/*.sh, perf/*.py, tools/*.sh, .ci/run and the
+tests/lib/*.sh, tests/lib/*.py, tests/*.c, perf/*.sh, perf/*.py, tools/*.sh, .ci/run and the
 Makefile (its recipe lines and its $(shell ...) calls).
 
 What counts as allowed: the packages of the Makefile's lists (PACKAGES,
@@ -656,7 +656,7 @@ class Collector:
         lx = Lexer(code, line0)
         toks = lx.run()
         lists = [toks] + lx.subs
-        funcs = shell_functions(lists)
+        funcs = shell_functions(lists) | self.sourced_functions(lists)
         for tl in lists:
             for kind, name, line in command_words(tl, funcs):
                 self.programs.append(Use(kind, name, file, line))
@@ -672,6 +672,21 @@ class Collector:
                 self.python(file, h.body, h.line + 1, heredoc=True)
             elif scan_paths:
                 self.scan_paths(file, h.body, h.line + 1)
+
+    def sourced_functions(self, lists):
+        """The functions of the project files sourced with ". FILE"."""
+        names = set()
+        for toks in lists:
+            for k in range(len(toks) - 1):
+                a, b = toks[k], toks[k + 1]
+                if isinstance(a, Word) and a.lit == "." and not a.quoted and \
+                        isinstance(b, Word) and not b.dyn:
+                    f = os.path.join(self.root, b.lit)
+                    if os.path.isfile(f):
+                        lx = Lexer(open(f, encoding="utf-8",
+                                        errors="replace").read())
+                        names |= shell_functions([lx.run()] + lx.subs)
+        return names
 
     @staticmethod
     def heredoc_is_python(h):
@@ -1070,8 +1085,8 @@ def main(argv):
 
     col = Collector(root)
     g = lambda pat: sorted(glob.glob(os.path.join(root, pat)))
-    for f in g("tests/*.sh") + g("perf/*.sh") + g("tools/*.sh") + \
-            g(".ci/run"):
+    for f in g("tests/*.sh") + g("tests/lib/*.sh") + g("perf/*.sh") + \
+            g("tools/*.sh") + g(".ci/run"):
         col.shell_file(f)
     for f in g("tests/lib/*.py") + g("perf/*.py"):
         col.python_file(f)

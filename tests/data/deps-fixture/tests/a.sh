@@ -18,3 +18,5 @@ v=$(python3 -c 1)
 import json
 import nosuchmodule_depcheck
 PY
+. tests/lib/h.sh
+helper_depcheck

@@ -14,7 +14,7 @@ BUILD_DIR ?= build
 
 PACKAGES := gcc make pocl-opencl-icd ocl-icd-opencl-dev opencl-headers libopenmpi-dev \
             openmpi-bin libpng-dev libopenexr-dev libcmocka-dev libcjson-dev \
-            zlib1g-dev clinfo
+            zlib1g-dev libtiff-dev clinfo
 # What the tests use beyond that (installed by `make test` only): the real
 # MRI of mricron-data, Debian's python3 (tests call /usr/bin/python3, never
 # the first python3 on PATH), GNU time.  tests/deps.sh checks that every
@@ -45,7 +45,7 @@ endif
 CFLAGS   += -std=c11 $(OPT) $(WARN) -D_DEFAULT_SOURCE -D_FILE_OFFSET_BITS=64 \
             -Isrc -Ipreprocess -Ikernels -I$(BUILD)/gen -MMD -MP \
             -DCL_TARGET_OPENCL_VERSION=120 -I/usr/include/OpenEXR
-LDLIBS   := -lOpenCL -lpng -lOpenEXRCore-3_1 -lcjson -lz -lm -lpthread
+LDLIBS   := -lOpenCL -lpng -lOpenEXRCore-3_1 -lcjson -ltiff -lz -lm -lpthread
 # Evaluated lazily so that a fresh machine can install MPI first.
 MPI_CFLAGS = $(shell mpicc --showme:compile 2>/dev/null)
 MPI_LIBS   = $(shell mpicc --showme:link 2>/dev/null)

@@ -1,5 +1,5 @@
 /*
- * readers.h - internal to the volume readers (volume.c, nrrd.c, nifti.c,
+ * readers.h - internal to the volume readers (volume.c, nrrd.c, nifti.c, tiff.c,
  * synthetic.c); not part of any public contract.
  *
  * Every file format reduces to one description, struct vol_src: the grid,
@@ -45,6 +45,27 @@ int vol__nifti_describe(const char *path, struct vol_src *d);
 /* 1 when the 348 bytes at hdr look like a NIfTI-1 header (either byte
  * order, single-file or pair magic), else 0. */
 int vol__nifti_sniff(const unsigned char *hdr, size_t n);
+
+/* TIFF (tiff.c).  Unlike the formats above its voxels are not plain bytes
+ * at an offset, so volume.c reads them through this stream instead of a
+ * FILE: vol__tiff_open checks every page's tags (sizes and sample types
+ * alike, grey only) and fills *d (format "tiff", dims, spacing, type, host
+ * byte order, data_path = path); *t, owned by the caller and freed with
+ * vol__tiff_close, then yields the voxels, slice after slice, as bytes.
+ * Each returns 0, or -BW_E* with one message naming the file, the page and
+ * the field; after a failed read every later read fails until a rewind. */
+struct vol__tiff;
+/* 1 when path is named .tif/.tiff; 2 when it is a folder or a file that
+ * starts with a TIFF or BigTIFF header; else 0. */
+int vol__tiff_sniff(const char *path);
+int vol__tiff_open(const char *path, struct vol_src *d, struct vol__tiff **t);
+/* Back to the first voxel. */
+int vol__tiff_rewind(struct vol__tiff *t);
+/* The next n bytes of voxels into buf (decoding pages as needed). */
+int vol__tiff_read(struct vol__tiff *t, void *buf, size_t n);
+void vol__tiff_close(struct vol__tiff *t);
+/* The folder order: digit runs compare as numbers (z2 < z10); <0, 0, >0. */
+int vol__tiff_natural_cmp(const char *a, const char *b);
 
 /* The size of the regular file at path in *size.  0, or -BW_EIO with a
  * message ("cannot open: ...", "not a regular file"). */

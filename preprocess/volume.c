@@ -2,10 +2,11 @@
  * volume.c - vol_open dispatch, raw input, the data streams every format
  * shares, value conversion and slice delivery.
  *
- * A format reader (nrrd.c, nifti.c, raw_describe here) fills a struct vol_src;
- * this file opens the voxels it points at as a stream -- a FILE at an offset,
- * or a gzip stream (zlib) at an offset with `skip` decompressed bytes to drop
- * -- and converts them chunk by chunk into the stored type:
+ * A format reader (nrrd.c, nifti.c, tiff.c, raw_describe here) fills a struct
+ * vol_src; this file opens the voxels it points at as a stream -- a FILE at an
+ * offset, a gzip stream (zlib) at an offset with `skip` decompressed bytes to
+ * drop, or tiff.c's pages decoded one by one -- and converts them chunk by
+ * chunk into the stored type:
  *
  *   u8  -> u8   copied;           u16 -> u16  copied (byte-swapped if needed)
  *   i16 -> u16  through a 64 Ki entry table built from the mapping
@@ -49,6 +50,7 @@ struct vol {
     struct vol_src src;
     FILE *f;                   /* plain data, positioned at the voxels */
     gzFile gz;                 /* gzip data, positioned at the voxels */
+    struct vol__tiff *tiff;    /* TIFF pages (tiff.c), open until vol_close */
     int64_t total;             /* bytes of voxel data */
     int64_t pos;               /* bytes of voxel data consumed */
     int swap;                  /* multi-byte voxels need byte swapping */
@@ -141,7 +143,7 @@ overflow:
 
 /* ---- format detection ---- */
 
-enum fmt { FMT_RAW, FMT_NRRD, FMT_NIFTI };
+enum fmt { FMT_RAW, FMT_NRRD, FMT_NIFTI, FMT_TIFF };
 
 static int ends_with(const char *s, const char *suffix)
 {
@@ -150,15 +152,20 @@ static int ends_with(const char *s, const char *suffix)
 }
 
 /* By extension, then by magic; a file that cannot be read is left to the
- * reader, which reports it. */
-static enum fmt detect(const char *path)
+ * reader, which reports it.  A folder, or TIFF magic without a .tif name,
+ * means TIFF unless --dims or --type say the input is raw. */
+static enum fmt detect(const struct vol_opts *o)
 {
+    const char *path = o->path;
     unsigned char hdr[348];
     FILE *f;
     gzFile gz;
     size_t n;
-    int r;
+    int r = vol__tiff_sniff(path);
 
+    if (r == 1 || (r == 2 && o->type == 0 && o->dims[0] == 0 && o->dims[1] == 0 &&
+                   o->dims[2] == 0))
+        return FMT_TIFF;
     if (ends_with(path, ".nrrd") || ends_with(path, ".nhdr"))
         return FMT_NRRD;
     if (ends_with(path, ".nii") || ends_with(path, ".nii.gz"))
@@ -238,6 +245,8 @@ static int stream_open(struct vol *v)
     int fd = -1;
 
     v->pos = 0;
+    if (v->tiff)
+        return vol__tiff_rewind(v->tiff);
     if (!d->gzip) {
         v->f = fopen(d->data_path, "rb");
         if (v->f == NULL)
@@ -286,6 +295,11 @@ static int stream_open(struct vol *v)
 /* The next n bytes of voxel data into buf. */
 static int stream_read(struct vol *v, void *buf, size_t n)
 {
+    if (v->tiff) {
+        int rc = vol__tiff_read(v->tiff, buf, n);
+        v->pos += rc < 0 ? 0 : (int64_t)n;
+        return rc;
+    }
     if (v->gz) {
         for (size_t done = 0; done < n;) {
             size_t m = n - done < CHUNK_BYTES ? n - done : CHUNK_BYTES;
@@ -503,12 +517,15 @@ static int open_file(struct vol *v, const struct vol_opts *o)
     size_t tsize;
     int rc;
 
-    switch (detect(o->path)) {
+    switch (detect(o)) {
     case FMT_NRRD:
         rc = vol__nrrd_describe(o->path, d);
         break;
     case FMT_NIFTI:
         rc = vol__nifti_describe(o->path, d);
+        break;
+    case FMT_TIFF:
+        rc = vol__tiff_open(o->path, d, &v->tiff);
         break;
     default:
         rc = raw_describe(o, d);
@@ -617,7 +634,7 @@ int vol_read_slices(struct vol *v, int64_t n, void *out)
         v->next_z += n;
         return 0;
     }
-    if (v->f == NULL && v->gz == NULL)
+    if (v->f == NULL && v->gz == NULL && v->tiff == NULL)
         return bw_error(BW_EIO, "%s: reading stopped after an earlier error",
                         v->info.source);
 
@@ -659,6 +676,7 @@ void vol_close(struct vol *v)
     if (v == NULL)
         return;
     stream_close(v);
+    vol__tiff_close(v->tiff);
     free(v->synth_table);
     free(v->lut);
     free(v->buf);

@@ -1,6 +1,7 @@
 /*
  * volume.h - streaming readers for input volumes: raw, NRRD (.nrrd/.nhdr,
- * raw and gzip encodings), NIfTI-1 (.nii/.nii.gz), and synthetic volumes.
+ * raw and gzip encodings), NIfTI-1 (.nii/.nii.gz), grey TIFF (one multi-page
+ * file or a folder of slices), and synthetic volumes.
  *
  * A reader delivers z-slices in order, already converted to the stored type:
  * u8 stays u8, u16 stays u16; i16 and f32 are mapped linearly to u16 over the
@@ -16,7 +17,8 @@
 #include <stdint.h>
 
 struct vol_opts {
-    const char *path;         /* input file; NULL when synthetic is set */
+    const char *path;         /* input file (or folder of TIFF slices);
+                                 NULL when synthetic is set */
     const char *synthetic;    /* "gradient:N", "marschner-lobb:X,Y,Z", ... */
     /* raw input only (ignored for NRRD/NIfTI, which carry their own): */
     int64_t dims[3];          /* required for raw */
@@ -37,7 +39,7 @@ struct vol_info {
     enum bw_type stored_type; /* BW_U8 or BW_U16 */
     /* input = map_lo + stored / stored_max * (map_hi - map_lo) */
     double map_lo, map_hi;
-    const char *format;       /* "raw", "nrrd", "nifti", "synthetic" */
+    const char *format;       /* "raw", "nrrd", "nifti", "tiff", "synthetic" */
     char source[512];         /* the path, or the synthetic spec */
 };
 

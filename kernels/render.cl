@@ -134,26 +134,67 @@ static inline void bw_slab(float e, float d, float lo, float hi, float *tin,
     }
 }
 
+/* Narrows [*tin, *tout) to the part of the ray inside the clip planes. */
+static inline void bw_clip(const bw_brick_params *p, float3 eye, float3 d,
+                           float *tin, float *tout, int *miss)
+{
+    for (int c = 0; c < p->nclip; c++) {
+        float3 n = (float3)(p->clip[c][0], p->clip[c][1], p->clip[c][2]);
+        float nd = dot(n, d), ne = dot(n, eye) + p->clip[c][3];
+        if (nd > 0.0f)
+            *tin = fmax(*tin, -ne / nd);
+        else if (nd < 0.0f)
+            *tout = fmin(*tout, -ne / nd);
+        else if (ne < 0.0f)
+            *miss = 1;
+    }
+}
+
 /* The brick value (stored units) at depth t of the ray: u = u0 + t du in
  * voxel units, clamped to [0, dims-1] (um), trilinear.  Clamped to >= 0, so
  * truncation is floor; the cell corner is limited to cm = dims-2 so that
  * corner + 1 is in the brick, and an axis of one voxel has a zero step. */
 #if BW_USE_IMAGES
-static inline float bw_value(BW_BRICK_ARG brick, float t, float3 u0,
-                             float3 du, float3 um)
+static inline float bw_voxel(BW_BRICK_ARG brick, int x, int y, int z)
 {
-    float3 u = clamp(fma((float3)(t), du, u0), (float3)(0.0f), um);
-    return read_imagef(brick, bw_sampler, (float4)(u + 0.5f, 0.0f)).x *
-           BW_VOXEL_MAX;
+    return read_imagef(brick, bw_sampler,
+                       (float4)((float)x + 0.5f, (float)y + 0.5f,
+                                (float)z + 0.5f, 0.0f)).x;
+}
+
+/* Below the first voxel centre (u < 0 on some axis: a coarse brick's LOD
+ * region, see shared.h) the texture unit would clamp; there the value is
+ * extrapolated by hand from the 8 voxels of the first cell. */
+static inline float bw_value(BW_BRICK_ARG brick, float t, float3 u0,
+                             float3 du, float3 ulo, float3 um, int3 cm,
+                             int3 o)
+{
+    float3 u = clamp(fma((float3)(t), du, u0), ulo, um);
+    if (u.x >= 0.0f && u.y >= 0.0f && u.z >= 0.0f)
+        return read_imagef(brick, bw_sampler, (float4)(u + 0.5f, 0.0f)).x *
+               BW_VOXEL_MAX;
+    int3 i = min(convert_int3(fmax(u, (float3)(0.0f))), cm);
+    float3 f = u - convert_float3(i);
+    float v00 = mix(bw_voxel(brick, i.x, i.y, i.z),
+                    bw_voxel(brick, i.x + o.x, i.y, i.z), f.x);
+    float v10 = mix(bw_voxel(brick, i.x, i.y + o.y, i.z),
+                    bw_voxel(brick, i.x + o.x, i.y + o.y, i.z), f.x);
+    float v01 = mix(bw_voxel(brick, i.x, i.y, i.z + o.z),
+                    bw_voxel(brick, i.x + o.x, i.y, i.z + o.z), f.x);
+    float v11 = mix(bw_voxel(brick, i.x, i.y + o.y, i.z + o.z),
+                    bw_voxel(brick, i.x + o.x, i.y + o.y, i.z + o.z), f.x);
+    return mix(mix(v00, v10, f.y), mix(v01, v11, f.y), f.z) * BW_VOXEL_MAX;
 }
 #else
 static inline float bw_value(BW_BRICK_ARG brick, float t, float3 u0,
-                             float3 du, float3 um, int3 cm, int sy, int sz,
-                             int ox, int oy, int oz)
+                             float3 du, float3 ulo, float3 um, int3 cm,
+                             int sy, int sz, int ox, int oy, int oz)
 {
-    float ux = clamp(fma(t, du.x, u0.x), 0.0f, um.x);
-    float uy = clamp(fma(t, du.y, u0.y), 0.0f, um.y);
-    float uz = clamp(fma(t, du.z, u0.z), 0.0f, um.z);
+    /* u >= ulo >= -0.5: truncation gives cell 0 below the first centre and
+     * a negative weight, i.e. linear extrapolation (see shared.h) */
+    float ux = clamp(fma(t, du.x, u0.x), ulo.x, um.x);
+    float uy = clamp(fma(t, du.y, u0.y), ulo.y, um.y);
+    float uz = clamp(fma(t, du.z, u0.z), ulo.z, um.z);
     int ix = min((int)ux, cm.x), iy = min((int)uy, cm.y), iz = min((int)uz, cm.z);
     float fx = ux - (float)ix, fy = uy - (float)iy, fz = uz - (float)iz;
     __global const BW_VOXEL *q = brick + (ix + iy * sy + iz * sz);
@@ -166,7 +207,8 @@ static inline float bw_value(BW_BRICK_ARG brick, float t, float3 u0,
 #endif
 
 __kernel void bw_render(__global float4 *tile, BW_BRICK_ARG brick,
-                        __global const float4 *tf, const bw_brick_params p)
+                        __global const float4 *tf, const bw_brick_params p,
+                        __global float2 *state)
 {
     int gx = (int)get_global_id(0);
     int gy = (int)get_global_id(1);
@@ -181,8 +223,11 @@ __kernel void bw_render(__global float4 *tile, BW_BRICK_ARG brick,
     if (acc.w >= p.ert)
         return;
 
-    float cx = (float)(p.tile_x0 + i) + 0.5f;
-    float cy = (float)(p.tile_y0 + j) + 0.5f;
+    float step = p.pixel_step > 0.0f ? p.pixel_step : 1.0f;
+    float cx = step == 1.0f ? (float)(p.tile_x0 + i) + 0.5f
+                            : (float)p.tile_x0 + ((float)i + 0.5f) * step;
+    float cy = step == 1.0f ? (float)(p.tile_y0 + j) + 0.5f
+                            : (float)p.tile_y0 + ((float)j + 0.5f) * step;
     float X = cx * p.ndc_sx - p.ndc_ax;
     float Y = p.ndc_ay - cy * p.ndc_sy;
     float3 eye = (float3)(p.eye[0], p.eye[1], p.eye[2]);
@@ -195,6 +240,7 @@ __kernel void bw_render(__global float4 *tile, BW_BRICK_ARG brick,
     bw_slab(eye.x, d.x, p.owner_lo[0], p.owner_hi[0], &tin, &tout, &miss);
     bw_slab(eye.y, d.y, p.owner_lo[1], p.owner_hi[1], &tin, &tout, &miss);
     bw_slab(eye.z, d.z, p.owner_lo[2], p.owner_hi[2], &tin, &tout, &miss);
+    bw_clip(&p, eye, d, &tin, &tout, &miss);
     tin = fmax(tin, 0.0f);
     if (miss || !(tin < tout) || !(p.dz > 0.0f))
         return;
@@ -203,9 +249,20 @@ __kernel void bw_render(__global float4 *tile, BW_BRICK_ARG brick,
     float kf1 = ceil(tout / p.dz);
     if (!(kf1 - kf0 <= BW_MAX_SAMPLES))
         kf1 = kf0 + BW_MAX_SAMPLES;
-    if (!(kf1 <= BW_MAX_K))   /* k must stay an int */
+    int ks = max(p.kstride, 1);
+    if (!(kf1 * (float)ks <= BW_MAX_K)) {   /* k*ks must stay an int */
+        state[pix] = (float2)(-1.0f, 0.0f);
         return;
+    }
     int k0 = (int)kf0, k1 = (int)kf1;
+    /* The first sample's length (shared.h): from the last sample of the
+     * brick drawn just before on this ray, when this brick starts where
+     * that one ended. */
+    float2 st = state[pix];
+    int adjacent = st.x == tin;
+    int w0 = adjacent ? k0 * ks - as_int(st.y) : ks;
+    state[pix] = k1 > k0 ? (float2)(tout, as_float((k1 - 1) * ks))
+                         : (float2)(adjacent ? tout : -1.0f, st.y);
 
     /* Per-ray constants, hoisted out of the loop.  The sample position in
      * voxel units is (eye + t d - origin) * inv_voxel, evaluated as
@@ -217,9 +274,15 @@ __kernel void bw_render(__global float4 *tile, BW_BRICK_ARG brick,
     float3 um = (float3)((float)(p.dims[0] - 1), (float)(p.dims[1] - 1),
                          (float)(p.dims[2] - 1));
     float ratio = p.ratio_scale * length(d);
+    float ratio0 = w0 == ks ? ratio : ratio * ((float)w0 / (float)ks);
     float tfmax = (float)(p.tf_n - 1);
     float tflo = p.tf_lo, tfsc = p.tf_scale, ert = p.ert, dz = p.dz;
-#if !BW_USE_IMAGES
+    float3 ulo = (float3)(p.u_lo[0], p.u_lo[1], p.u_lo[2]);
+#if BW_USE_IMAGES
+    int3 cm = (int3)(max(p.dims[0] - 2, 0), max(p.dims[1] - 2, 0),
+                     max(p.dims[2] - 2, 0));
+    int3 o = (int3)(p.dims[0] >= 2, p.dims[1] >= 2, p.dims[2] >= 2);
+#else
     /* Cell corner limit: i0 <= dims-2 so that i0+1 is in the brick; an axis
      * of one voxel uses i0 = 0 and a zero step (its weight is 0 anyway). */
     int3 cm = (int3)(max(p.dims[0] - 2, 0), max(p.dims[1] - 2, 0),
@@ -231,9 +294,9 @@ __kernel void bw_render(__global float4 *tile, BW_BRICK_ARG brick,
 #endif
 
 #if BW_USE_IMAGES
-#define BW_VALUE(t) bw_value(brick, (t), u0, du, um)
+#define BW_VALUE(t) bw_value(brick, (t), u0, du, ulo, um, cm, o)
 #else
-#define BW_VALUE(t) bw_value(brick, (t), u0, du, um, cm, sy, sz, ox, oy, oz)
+#define BW_VALUE(t) bw_value(brick, (t), u0, du, ulo, um, cm, sy, sz, ox, oy, oz)
 #endif
     /* Software-pipelined by one sample: the brick value of sample k+1 is
      * fetched while sample k goes through the table and the compositing, so
@@ -245,7 +308,7 @@ __kernel void bw_render(__global float4 *tile, BW_BRICK_ARG brick,
         float x = clamp((v - tflo) * tfsc, 0.0f, tfmax);
         int e = (int)x;
         float4 ent = mix(tf[e], tf[e + 1], x - (float)e);
-        float a = bw_alpha(ent.w, ratio);
+        float a = bw_alpha(ent.w, k == k0 ? ratio0 : ratio);
         float w = (1.0f - acc.w) * a;
         acc += w * (float4)(ent.xyz, 1.0f);
         if (acc.w >= ert)
@@ -439,8 +502,26 @@ static inline int bw_hmax(bw_vi v)
     return max(c.x, c.y);
 }
 
+/* As bw_clip() above, per lane. */
+static inline void bw_clip16(const bw_brick_params *p, bw_vf dx, bw_vf dy,
+                             bw_vf dz, bw_vf *tin, bw_vf *tout, bw_vi *miss)
+{
+    for (int c = 0; c < p->nclip; c++) {
+        float nx = p->clip[c][0], ny = p->clip[c][1], nz = p->clip[c][2];
+        bw_vf nd = nx * dx + ny * dy + nz * dz;
+        float ne = nx * p->eye[0] + ny * p->eye[1] + nz * p->eye[2] +
+                   p->clip[c][3];
+        bw_vf tc = -ne / nd;
+        *tin = select(*tin, fmax(*tin, tc), nd > 0.0f);
+        *tout = select(*tout, fmin(*tout, tc), nd < 0.0f);
+        if (ne < 0.0f)
+            *miss |= nd == 0.0f;
+    }
+}
+
 __kernel void bw_render(__global float4 *tile, __global const BW_VOXEL *brick,
-                        __global const float4 *tf, const bw_brick_params p)
+                        __global const float4 *tf, const bw_brick_params p,
+                        __global float2 *state)
 {
     int bx = (int)get_global_id(0) * BW_PACKET_W;
     int by = (int)get_global_id(1) * BW_PACKET_H;
@@ -464,8 +545,15 @@ __kernel void bw_render(__global float4 *tile, __global const BW_VOXEL *brick,
     float ert = p.ert;
     live &= A < ert;
 
-    bw_vf cx = convert_float16(p.tile_x0 + i) + 0.5f;
-    bw_vf cy = convert_float16(p.tile_y0 + j) + 0.5f;
+    float step = p.pixel_step > 0.0f ? p.pixel_step : 1.0f;
+    bw_vf cx, cy;
+    if (step == 1.0f) {
+        cx = convert_float16(p.tile_x0 + i) + 0.5f;
+        cy = convert_float16(p.tile_y0 + j) + 0.5f;
+    } else {
+        cx = (float)p.tile_x0 + (convert_float16(i) + 0.5f) * step;
+        cy = (float)p.tile_y0 + (convert_float16(j) + 0.5f) * step;
+    }
     bw_vf X = cx * p.ndc_sx - p.ndc_ax;
     bw_vf Y = p.ndc_ay - cy * p.ndc_sy;
     bw_vf dx = p.dir[0] + X * p.right[0] + Y * p.up[0];
@@ -477,16 +565,46 @@ __kernel void bw_render(__global float4 *tile, __global const BW_VOXEL *brick,
     bw_slab16(p.eye[0], dx, p.owner_lo[0], p.owner_hi[0], &tin, &tout, &miss);
     bw_slab16(p.eye[1], dy, p.owner_lo[1], p.owner_hi[1], &tin, &tout, &miss);
     bw_slab16(p.eye[2], dzv, p.owner_lo[2], p.owner_hi[2], &tin, &tout, &miss);
+    bw_clip16(&p, dx, dy, dzv, &tin, &tout, &miss);
     tin = fmax(tin, 0.0f);
     live &= ~miss & (tin < tout);
 
     float dz = p.dz;
+    int ks = max(p.kstride, 1);
     bw_vf kf0 = ceil(tin / dz);
     bw_vf kf1 = ceil(tout / dz);
     kf1 = select(kf0 + BW_MAX_SAMPLES, kf1, kf1 - kf0 <= BW_MAX_SAMPLES);
-    live &= kf1 <= BW_MAX_K;   /* k must stay an int */
+    bw_vi big = live & (kf1 * (float)ks > BW_MAX_K);   /* k*ks must stay an int */
+    live &= ~big;
     bw_vi k0 = convert_int16(select((bw_vf)(0.0f), kf0, live));
     bw_vi k1 = convert_int16(select((bw_vf)(0.0f), kf1, live));
+
+    /* The per-pixel LOD state and the first sample's length (shared.h),
+     * lane by lane as in the one-pixel kernel. */
+    int k0a[BW_LANES], k1a[BW_LANES], bga[BW_LANES], w0a[BW_LANES];
+    float tia[BW_LANES], toa[BW_LANES];
+    vstore16(k0, 0, k0a);
+    vstore16(k1, 0, k1a);
+    vstore16(live, 0, la);
+    vstore16(big, 0, bga);
+    vstore16(tin, 0, tia);
+    vstore16(tout, 0, toa);
+    for (int l = 0; l < BW_LANES; l++) {
+        w0a[l] = ks;
+        if (bga[l]) {
+            state[pa[l]] = (float2)(-1.0f, 0.0f);
+        } else if (la[l]) {
+            float2 st = state[pa[l]];
+            int adjacent = st.x == tia[l];
+            if (adjacent)
+                w0a[l] = k0a[l] * ks - as_int(st.y);
+            state[pa[l]] = k1a[l] > k0a[l]
+                               ? (float2)(toa[l], as_float((k1a[l] - 1) * ks))
+                               : (float2)(adjacent ? toa[l] : -1.0f, st.y);
+        }
+    }
+    bw_vi w0 = vload16(0, w0a);
+
     int kmin = bw_hmin(select((bw_vi)(INT_MAX), k0, live));
     int kmax = bw_hmax(select((bw_vi)(INT_MIN), k1, live));
     if (kmin >= kmax)
@@ -502,6 +620,9 @@ __kernel void bw_render(__global float4 *tile, __global const BW_VOXEL *brick,
     float umx = (float)(p.dims[0] - 1), umy = (float)(p.dims[1] - 1);
     float umz = (float)(p.dims[2] - 1);
     bw_vf ratio = p.ratio_scale * sqrt(dx * dx + dy * dy + dzv * dzv);
+    bw_vf ratio0 = select(ratio * (convert_float16(w0) / (float)ks), ratio,
+                          w0 == ks);
+    float ulx = p.u_lo[0], uly = p.u_lo[1], ulz = p.u_lo[2];
     float tfmax = (float)(p.tf_n - 1), tflo = p.tf_lo, tfsc = p.tf_scale;
     /* Cell corner limit and neighbour steps as in the one-pixel kernel;
      * the +x neighbour comes with the voxel's 32-bit word (for an axis of
@@ -521,9 +642,9 @@ __kernel void bw_render(__global float4 *tile, __global const BW_VOXEL *brick,
             continue;
         }
         bw_vf t = (bw_vf)((float)k * dz);
-        bw_vf ux = bw_clamp(fma(t, dux, u0x), 0.0f, umx);
-        bw_vf uy = bw_clamp(fma(t, duy, u0y), 0.0f, umy);
-        bw_vf uz = bw_clamp(fma(t, duz, u0z), 0.0f, umz);
+        bw_vf ux = bw_clamp(fma(t, dux, u0x), ulx, umx);
+        bw_vf uy = bw_clamp(fma(t, duy, u0y), uly, umy);
+        bw_vf uz = bw_clamp(fma(t, duz, u0z), ulz, umz);
         bw_vi cx0 = min(convert_int16(ux), cmx);
         bw_vi cy0 = min(convert_int16(uy), cmy);
         bw_vi cz0 = min(convert_int16(uz), cmz);
@@ -540,7 +661,7 @@ __kernel void bw_render(__global float4 *tile, __global const BW_VOXEL *brick,
         bw_vi e = convert_int16(x);
         bw_vf er, eg, eb, eL;
         bw_tf_lookup(tf, e, x - convert_float16(e), &er, &eg, &eb, &eL);
-        bw_vf a = bw_alpha16(eL, ratio);
+        bw_vf a = bw_alpha16(eL, select(ratio, ratio0, k == k0));
         bw_vf w = select((bw_vf)(0.0f), (1.0f - A) * a, on);
         R += w * er;
         G += w * eg;

@@ -38,6 +38,27 @@ typedef float bw_f32;
  * (= ray sample spacing / s0), corrected alpha = -expm1(ratio * L).
  * Accumulation is premultiplied RGBA, front to back; a pixel whose alpha
  * reached ert is left alone.
+ *
+ * Level of detail.  Sample k of a brick is sample k*kstride of the finest
+ * lattice a frame is drawn against (kstride = 2^j, dz = kstride * finest dz,
+ * so coarse lattices nest in fine ones and a ray crossing from one level to
+ * another neither repeats nor skips a plane).  A sample stands for the
+ * ray length from the previous sample taken on its ray: kstride finest
+ * steps, except the first sample of a brick that directly follows (on this
+ * ray) the brick drawn before it, which stands for the finest steps since
+ * that brick's last sample -- its opacity is corrected for that length.
+ * The per-pixel state buffer carries (exit depth of the last brick drawn,
+ * finest index of its last sample) from launch to launch; a brick that
+ * does not start where the previous one ended (a skipped brick, the first
+ * one) uses kstride.  kstride 0 means 1.
+ * u_lo: the lowest voxel coordinate a sample may read per axis (<= 0;
+ * below 0 the brick is extrapolated linearly from its first two voxels --
+ * a coarse brick's region starts up to half a voxel before its first voxel
+ * centre, see lod.h).  0 = clamp to the edge, as at the volume's faces.
+ * Clip planes: a sample at p is kept when clip[c].xyz . p + clip[c].w >= 0
+ * for every c < nclip (the box clip is already in owner_lo/hi).
+ * pixel_step: tile pixel (i, j) is canvas point (tile_x0 + (i+0.5)*step,
+ * tile_y0 + (j+0.5)*step); 0 means 1 (the coarse pixels drawn while moving).
  */
 typedef struct {
     bw_f32 eye[4], dir[4], right[4], up[4];
@@ -50,8 +71,14 @@ typedef struct {
     bw_i32 dims[4];
     bw_i32 tile_x0, tile_y0, tile_w, tile_h;
     bw_i32 rect_x0, rect_y0, rect_w, rect_h;
-    bw_i32 pad[2];
+    bw_i32 kstride, nclip;
+    bw_f32 u_lo[4];
+    bw_f32 clip[6][4];
+    bw_f32 pixel_step;
+    bw_i32 pad[3];
 } bw_brick_params;
+
+#define BW_MAX_CLIP 6
 
 /* Opacity of a sample of length ratio*s0 whose TF opacity per s0 has
  * L = log1p(-alpha): 1 - (1-alpha)^ratio, exact for tiny alpha and any ratio

@@ -50,17 +50,19 @@ int args_double(const char *s, double lo, double hi, double *out)
     return 0;
 }
 
-int args_triple(const char *s, double v[3])
+int args_doubles(const char *s, int n, double *v)
 {
-    char *end;
-    for (int i = 0; i < 3; i++) {
+    char *end = (char *)s;
+    for (int i = 0; i < n; i++) {
         errno = 0;
         v[i] = strtod(s, &end);
         if (errno || end == s || !isfinite(v[i]))
             return -1;
-        if (i < 2 && *end != ',')
+        if (i < n - 1 && *end != ',')
             return -1;
-        s = end + (i < 2);
+        s = end + (i < n - 1);
     }
     return *end == '\0' ? 0 : -1;
 }
+
+int args_triple(const char *s, double v[3]) { return args_doubles(s, 3, v); }

@@ -15,5 +15,7 @@ int args_int(const char *s, long lo, long hi, long *out);
 int args_double(const char *s, double lo, double hi, double *out);
 /* "A,B,C" of finite numbers. */
 int args_triple(const char *s, double v[3]);
+/* n >= 1 comma-separated finite numbers. */
+int args_doubles(const char *s, int n, double *v);
 
 #endif

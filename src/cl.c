@@ -33,7 +33,7 @@
  * generated into build/gen/kernel_src.c by tools/embed.sh. */
 extern const char bw_kernel_src[];
 
-_Static_assert(sizeof(bw_brick_params) == 56 * 4,
+_Static_assert(sizeof(bw_brick_params) == 88 * 4,
                "bw_brick_params must hold 4-byte scalars only, no padding");
 
 /* The buffer kernel's variant (render.cl): on CPU devices one work item
@@ -89,6 +89,8 @@ struct bwcl {
 
     cl_mem tile;
     size_t tile_cap;            /* bytes allocated */
+    cl_mem state;               /* float2 per pixel: the LOD state (shared.h) */
+    size_t state_cap;
     int tile_w, tile_h;         /* current tile; 0 before bwcl_tile_begin() */
 };
 
@@ -447,6 +449,8 @@ void bwcl_destroy(struct bwcl *cl)
         clFinish(cl->queue);
     if (cl->tile)
         clReleaseMemObject(cl->tile);
+    if (cl->state)
+        clReleaseMemObject(cl->state);
     if (cl->tf)
         clReleaseMemObject(cl->tf);
     if (cl->kernel)
@@ -513,9 +517,26 @@ int bwcl_tile_begin(struct bwcl *cl, int w, int h)
         }
         cl->tile_cap = bytes;
     }
+    size_t sbytes = bytes / 2;
+    if (sbytes > cl->state_cap) {
+        if (cl->state)
+            clReleaseMemObject(cl->state);
+        cl->state_cap = 0;
+        cl->tile_w = cl->tile_h = 0;
+        cl->state = clCreateBuffer(cl->ctx, CL_MEM_READ_WRITE, sbytes, NULL, &err);
+        if (err != CL_SUCCESS) {
+            cl->state = NULL;
+            return cl_fail("clCreateBuffer", "tile LOD state", err);
+        }
+        cl->state_cap = sbytes;
+    }
     static const cl_float zero[4] = {0, 0, 0, 0};
+    static const cl_float none[2] = {-1.0f, 0.0f};   /* no brick drawn yet */
     err = clEnqueueFillBuffer(cl->queue, cl->tile, zero, sizeof zero, 0, bytes,
                               0, NULL, NULL);
+    if (err == CL_SUCCESS)
+        err = clEnqueueFillBuffer(cl->queue, cl->state, none, sizeof none, 0, sbytes,
+                                  0, NULL, NULL);
     if (err != CL_SUCCESS) {
         cl->tile_w = cl->tile_h = 0;
         return cl_fail("clEnqueueFillBuffer", "tile", err);
@@ -552,6 +573,9 @@ int bwcl_draw(struct bwcl *cl, const struct devbrick *b,
     if (!cl->tf || p->tf_n != cl->tf_n)
         return bw_error(BW_EARG, "bwcl_draw: params tf_n %d but the uploaded "
                         "TF table has %d entries", p->tf_n, cl->tf_n);
+    if (p->nclip < 0 || p->nclip > BW_MAX_CLIP || p->kstride < 0)
+        return bw_error(BW_EARG, "bwcl_draw: params nclip %d (0..%d), kstride %d",
+                        p->nclip, BW_MAX_CLIP, p->kstride);
     for (int a = 0; a < 3; a++)
         if (p->dims[a] != b->dims[a])
             return bw_error(BW_EARG, "bwcl_draw: params dims %dx%dx%d but the "
@@ -574,7 +598,8 @@ int bwcl_draw(struct bwcl *cl, const struct devbrick *b,
     if ((err = clSetKernelArg(cl->kernel, 0, sizeof cl->tile, &cl->tile)) ||
         (err = clSetKernelArg(cl->kernel, 1, sizeof b->mem, &b->mem)) ||
         (err = clSetKernelArg(cl->kernel, 2, sizeof cl->tf, &cl->tf)) ||
-        (err = clSetKernelArg(cl->kernel, 3, sizeof q, &q)))
+        (err = clSetKernelArg(cl->kernel, 3, sizeof q, &q)) ||
+        (err = clSetKernelArg(cl->kernel, 4, sizeof cl->state, &cl->state)))
         return cl_fail("clSetKernelArg", BWCL_KERNEL, err);
     err = clEnqueueNDRangeKernel(cl->queue, cl->kernel, 2, NULL, global,
                                  cl->local, 0, NULL, NULL);

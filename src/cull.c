@@ -60,12 +60,10 @@ static int cmp_key(const void *a, const void *b)
     return x->id < y->id ? -1 : x->id > y->id;
 }
 
-int cull_tile(const struct store *s, const struct view *v, double x0, double y0,
-              double w, double h, int level, const struct cull_tf *ctf,
-              struct cull_list *list)
+void cull_tile_frustum(const struct oct_layout *lay, const struct view *v, double x0, double y0,
+                       double w, double h, double planes[6][4])
 {
-    const struct oct_layout *lay = store_layout(s);
-    double vlo[3], vhi[3], planes[6][4];
+    double vlo[3], vhi[3];
     oct_volume_box(lay, vlo, vhi);
     /* far: beyond the farthest box corner; near: just in front of the eye */
     double far = 0;
@@ -77,6 +75,15 @@ int cull_tile(const struct store *s, const struct view *v, double x0, double y0,
         far = dz > far ? dz : far;
     }
     view_frustum(v, x0, y0, w, h, 0.0, far * 1.001 + 1e-9, planes);
+}
+
+int cull_tile(const struct store *s, const struct view *v, double x0, double y0,
+              double w, double h, int level, const struct cull_tf *ctf,
+              struct cull_list *list)
+{
+    const struct oct_layout *lay = store_layout(s);
+    double planes[6][4];
+    cull_tile_frustum(lay, v, x0, y0, w, h, planes);
 
     list->n = 0;
     list->visited = list->culled_frustum = list->culled_empty = 0;
@@ -165,6 +172,12 @@ void cull_brick_rect(const struct oct_layout *lay, const struct view *v, int64_t
 {
     double lo[3], hi[3];
     oct_owner_box(lay, id, lo, hi);
+    cull_box_rect(v, lo, hi, x0, y0, w, h, i0, j0, i1, j1);
+}
+
+void cull_box_rect(const struct view *v, const double lo[3], const double hi[3], double x0,
+                   double y0, int w, int h, int *i0, int *j0, int *i1, int *j1)
+{
     double minx = INFINITY, miny = INFINITY, maxx = -INFINITY, maxy = -INFINITY;
     for (int k = 0; k < 8; k++) {
         double c[3] = {k & 1 ? hi[0] : lo[0], k & 2 ? hi[1] : lo[1], k & 4 ? hi[2] : lo[2]};

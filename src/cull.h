@@ -55,5 +55,13 @@ void cull_list_free(struct cull_list *list);
 void cull_brick_rect(const struct oct_layout *lay, const struct view *v, int64_t id,
                      double x0, double y0, int w, int h, int *i0, int *j0, int *i1,
                      int *j1);
+/* The same for any world box [lo, hi]. */
+void cull_box_rect(const struct view *v, const double lo[3], const double hi[3], double x0,
+                   double y0, int w, int h, int *i0, int *j0, int *i1, int *j1);
+
+/* Frustum of canvas rectangle (x0, y0, w, h) from the eye to beyond the
+ * volume box's farthest corner (planes as view_frustum()). */
+void cull_tile_frustum(const struct oct_layout *lay, const struct view *v, double x0, double y0,
+                       double w, double h, double planes[6][4]);
 
 #endif

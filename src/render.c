@@ -18,6 +18,7 @@ struct renderer {
     struct cull_list list;
     int64_t *miss, miss_cap;   /* bricks of the tile not on the device */
     int have_tf;
+    struct render_clip clip;
 };
 
 static int ensure_miss_cap(struct renderer *r, int64_t n)
@@ -99,6 +100,35 @@ void renderer_destroy(struct renderer *r)
 
 const char *renderer_device(const struct renderer *r) { return bwcl_device_name(r->cl); }
 
+int renderer_set_sampling(struct renderer *r, double sampling)
+{
+    if (!(sampling > 0) || !isfinite(sampling))
+        return bw_error(BW_EARG, "sampling: %g must be > 0", sampling);
+    r->o.sampling = sampling;
+    return 0;
+}
+
+void renderer_set_clip(struct renderer *r, const struct render_clip *c)
+{
+    if (c)
+        r->clip = *c;
+    else
+        memset(&r->clip, 0, sizeof r->clip);
+}
+
+const struct render_clip *renderer_clip(const struct renderer *r) { return &r->clip; }
+
+int renderer_brick_empty(const struct renderer *r, int64_t id)
+{
+    const struct store_brick *b = store_brick(r->s, id);
+    return r->o.empty_skip && r->have_tf && cull_tf_transparent(&r->ctf, b->vmin, b->vmax);
+}
+
+const struct cull_tf *renderer_cull_tf(const struct renderer *r)
+{
+    return r->o.empty_skip && r->have_tf ? &r->ctf : NULL;
+}
+
 int renderer_set_tf(struct renderer *r, const struct tf *tf)
 {
     const struct store_meta *m = store_meta(r->s);
@@ -115,9 +145,8 @@ int renderer_set_tf(struct renderer *r, const struct tf *tf)
 }
 
 static void set_view_params(bw_brick_params *p, const struct view *v, const struct renderer *r,
-                            int64_t x0, int64_t y0, int w, int h)
+                            int64_t x0, int64_t y0, int w, int h, int step)
 {
-    const struct oct_layout *lay = store_layout(r->s);
     memset(p, 0, sizeof *p);
     for (int a = 0; a < 3; a++) {
         p->eye[a] = (float)v->eye[a];
@@ -130,9 +159,6 @@ static void set_view_params(bw_brick_params *p, const struct view *v, const stru
     p->ndc_ax = (float)(A * T);
     p->ndc_sy = (float)(2.0 * T / (double)v->canvas_h);
     p->ndc_ay = (float)T;
-    double dz = render_sample_step(lay, r->o.level, r->o.sampling);
-    p->dz = (float)dz;
-    p->ratio_scale = (float)(dz / render_s0(lay));
     p->ert = (float)r->o.ert;
     p->tf_lo = r->tab.lo;
     p->tf_scale = r->tab.scale;
@@ -141,62 +167,91 @@ static void set_view_params(bw_brick_params *p, const struct view *v, const stru
     p->tile_y0 = (int32_t)y0;
     p->tile_w = w;
     p->tile_h = h;
+    p->pixel_step = step > 1 ? (float)step : 0.0f;
+    p->nclip = r->clip.nplanes;
+    for (int c = 0; c < r->clip.nplanes; c++)
+        for (int k = 0; k < 4; k++)
+            p->clip[c][k] = (float)r->clip.planes[c][k];
 }
 
-static void set_brick_params(bw_brick_params *p, const struct oct_layout *lay, int64_t id)
+/* The brick's box (owner box, or its LOD region) clipped by the clip box;
+ * 0 when nothing is left. */
+static int brick_box(const struct renderer *r, int64_t id, int lod, double lo[3], double hi[3])
 {
+    const struct oct_layout *lay = store_layout(r->s);
+    if (lod)
+        lod_region(lay, id, lo, hi);
+    else
+        oct_owner_box(lay, id, lo, hi);
+    int ok = 1;
+    for (int a = 0; a < 3; a++) {
+        if (r->clip.box) {
+            lo[a] = fmax(lo[a], r->clip.lo[a]);
+            hi[a] = fmin(hi[a], r->clip.hi[a]);
+        }
+        ok &= lo[a] < hi[a];
+    }
+    return ok;
+}
+
+/* Brick parameters: the box it draws, its voxels, and (lod) the nested
+ * lattice of its level (kernels/shared.h). */
+static void set_brick_params(bw_brick_params *p, const struct renderer *r, int64_t id, int lod)
+{
+    const struct oct_layout *lay = store_layout(r->s);
     int l;
     int64_t g[3], v0[3], n[3];
-    double lo[3], hi[3], w[3];
+    double lo[3], hi[3], w[3], vlo[3], vhi[3];
     oct_brick_coords(lay, id, &l, g);
     oct_brick_voxels(lay, l, g, v0, n);
-    oct_owner_box(lay, id, lo, hi);
+    brick_box(r, id, lod, lo, hi);
     oct_level_voxel_size(lay, l, w);
+    oct_volume_box(lay, vlo, vhi);
     for (int a = 0; a < 3; a++) {
+        double origin = ((double)v0[a] + 0.5) * w[a];
         p->owner_lo[a] = (float)lo[a];
         p->owner_hi[a] = (float)hi[a];
-        p->origin[a] = (float)(((double)v0[a] + 0.5) * w[a]);
+        p->origin[a] = (float)origin;
         p->inv_voxel[a] = (float)(1.0 / w[a]);
         p->dims[a] = (int32_t)n[a];
+        /* a LOD region may start before the first voxel centre (lod.h):
+         * extrapolate there, except at the volume's own faces (clamped) */
+        double u = (lo[a] - origin) / w[a];
+        p->u_lo[a] = lod && lo[a] > vlo[a] && u < 0 ? (float)fmax(u, -0.5) : 0.0f;
+    }
+    double s0 = render_s0(lay);
+    if (lod) {
+        int ks = lod_level_stride(lay, l);
+        double dz = render_sample_step(lay, lay->nlevels - 1, r->o.sampling) * ks;
+        p->kstride = ks;
+        p->dz = (float)dz;
+        p->ratio_scale = (float)(dz / s0);
+    } else {
+        double dz = render_sample_step(lay, r->o.level, r->o.sampling);
+        p->kstride = 1;
+        p->dz = (float)dz;
+        p->ratio_scale = (float)(dz / s0);
     }
 }
 
-int renderer_tile(struct renderer *r, const struct view *v, int64_t x0, int64_t y0,
-                  struct image *out, struct render_stats *st)
+/* Draws the bricks of r->list (front to back, each with a non-empty
+ * rectangle on the tile) into out. */
+static int draw_list(struct renderer *r, const struct view *v, int lod, int64_t x0, int64_t y0,
+                     int w, int h, int step, struct image *out, struct render_stats *st)
 {
-    if (!r->have_tf)
-        return bw_error(BW_EARG, "renderer: no transfer function set");
-    const struct oct_layout *lay = store_layout(r->s);
-    int w = out->w, h = out->h, rc;
-    double t0 = bw_now();
-    rc = cull_tile(r->s, v, (double)x0, (double)y0, w, h, r->o.level,
-                   r->o.empty_skip ? &r->ctf : NULL, &r->list);
-    if (rc < 0)
-        return rc;
-    double t1 = bw_now();
-    st->cull_s += t1 - t0;
+    int ow = out->w, oh = out->h, rc;
     st->tiles++;
     st->bricks_visible += r->list.n;
-    if ((rc = bwcl_tile_begin(r->cl, w, h)) < 0)
+    if ((rc = bwcl_tile_begin(r->cl, ow, oh)) < 0)
         return rc;
     bw_brick_params p;
-    set_view_params(&p, v, r, x0, y0, w, h);
-    /* The bricks to draw are those whose screen rectangle is not empty; the
-     * ones not on the device are announced so their fetches overlap. */
-    int64_t ndraw = 0, nmiss = 0;
-    for (int64_t i = 0; i < r->list.n; i++) {
-        int64_t id = r->list.ids[i];
-        int i0, j0, i1, j1;
-        cull_brick_rect(lay, v, id, (double)x0, (double)y0, w, h, &i0, &j0, &i1, &j1);
-        if (i1 <= i0 || j1 <= j0)
-            continue;
-        r->list.ids[ndraw++] = id;
-    }
-    r->list.n = ndraw;
+    set_view_params(&p, v, r, x0, y0, ow, oh, step);
+    /* the ones not on the device are announced so their fetches overlap */
     if (r->src.prefetch) {
-        if ((rc = ensure_miss_cap(r, ndraw)) < 0)
+        int64_t nmiss = 0;
+        if ((rc = ensure_miss_cap(r, r->list.n)) < 0)
             return rc;
-        for (int64_t i = 0; i < ndraw; i++)
+        for (int64_t i = 0; i < r->list.n; i++)
             if (!devcache_contains(r->dc, r->list.ids[i]))
                 r->miss[nmiss++] = r->list.ids[i];
         r->src.prefetch(r->src.ctx, r->miss, nmiss);
@@ -208,12 +263,15 @@ int renderer_tile(struct renderer *r, const struct view *v, int64_t x0, int64_t 
     for (int64_t i = 0; i < r->list.n; i++) {
         int64_t id = r->list.ids[i];
         int i0, j0, i1, j1;
-        cull_brick_rect(lay, v, id, (double)x0, (double)y0, w, h, &i0, &j0, &i1, &j1);
-        set_brick_params(&p, lay, id);
-        p.rect_x0 = i0;
-        p.rect_y0 = j0;
-        p.rect_w = i1 - i0;
-        p.rect_h = j1 - j0;
+        double lo[3], hi[3];
+        brick_box(r, id, lod, lo, hi);
+        cull_box_rect(v, lo, hi, (double)x0, (double)y0, w, h, &i0, &j0, &i1, &j1);
+        set_brick_params(&p, r, id, lod);
+        /* full-density pixels [i0, i1) are coarse pixels [i0/step, ceil(i1/step)) */
+        p.rect_x0 = i0 / step;
+        p.rect_y0 = j0 / step;
+        p.rect_w = (i1 + step - 1) / step - p.rect_x0;
+        p.rect_h = (j1 + step - 1) / step - p.rect_y0;
         const struct devbrick *db;
         if (devcache_contains(r->dc, id)) {
             rc = devcache_get(r->dc, id, p.dims, NULL, &db);
@@ -252,4 +310,93 @@ int renderer_tile(struct renderer *r, const struct view *v, int64_t x0, int64_t 
     st->dev_misses += (int64_t)(after.misses - before.misses);
     st->bytes_uploaded += (int64_t)(after.bytes_uploaded - before.bytes_uploaded);
     return 0;
+}
+
+/* Keeps the bricks of r->list whose (clipped) box covers some pixel of the
+ * tile. */
+static void keep_visible(struct renderer *r, const struct view *v, int lod, int64_t x0,
+                         int64_t y0, int w, int h)
+{
+    int64_t ndraw = 0;
+    for (int64_t i = 0; i < r->list.n; i++) {
+        int64_t id = r->list.ids[i];
+        int i0, j0, i1, j1;
+        double lo[3], hi[3];
+        if (!brick_box(r, id, lod, lo, hi))
+            continue;
+        cull_box_rect(v, lo, hi, (double)x0, (double)y0, w, h, &i0, &j0, &i1, &j1);
+        if (i1 <= i0 || j1 <= j0)
+            continue;
+        r->list.ids[ndraw++] = id;
+    }
+    r->list.n = ndraw;
+}
+
+int renderer_tile(struct renderer *r, const struct view *v, int64_t x0, int64_t y0,
+                  struct image *out, struct render_stats *st)
+{
+    if (!r->have_tf)
+        return bw_error(BW_EARG, "renderer: no transfer function set");
+    int w = out->w, h = out->h, rc;
+    double t0 = bw_now();
+    rc = cull_tile(r->s, v, (double)x0, (double)y0, w, h, r->o.level,
+                   r->o.empty_skip ? &r->ctf : NULL, &r->list);
+    if (rc < 0)
+        return rc;
+    keep_visible(r, v, 0, x0, y0, w, h);
+    st->cull_s += bw_now() - t0;
+    return draw_list(r, v, 0, x0, y0, w, h, 1, out, st);
+}
+
+static int list_push(struct cull_list *l, int64_t id)
+{
+    if (l->n == l->cap) {
+        int64_t cap = l->cap ? 2 * l->cap : 256;
+        int64_t *p = realloc(l->ids, sizeof *p * (size_t)cap);
+        if (!p)
+            return bw_error(BW_ENOMEM, "renderer: no memory for %lld bricks", (long long)cap);
+        l->ids = p;
+        l->cap = cap;
+    }
+    l->ids[l->n++] = id;
+    return 0;
+}
+
+int renderer_tile_pass(struct renderer *r, const struct view *v, const struct lod_cut *c,
+                       int pass, int64_t x0, int64_t y0, int w, int h, int step,
+                       struct image *out, struct render_stats *st)
+{
+    if (!r->have_tf)
+        return bw_error(BW_EARG, "renderer: no transfer function set");
+    if (step < 1 || out->w != (w + step - 1) / step || out->h != (h + step - 1) / step)
+        return bw_error(BW_EARG, "renderer: a %dx%d tile at step %d needs a %dx%d image, not %dx%d",
+                        w, h, step, (w + step - 1) / step, (h + step - 1) / step, out->w, out->h);
+    const struct oct_layout *lay = store_layout(r->s);
+    double t0 = bw_now(), planes[6][4];
+    cull_tile_frustum(lay, v, (double)x0, (double)y0, w, h, planes);
+    r->list.n = 0;
+    r->list.visited = r->list.culled_frustum = r->list.culled_empty = 0;
+    int rc = 0;
+    for (int64_t i = 0; i < c->n && rc == 0; i++) {
+        if (!lod_in_pass(c, i, pass))
+            continue;
+        int64_t id = c->nodes[i].id;
+        double lo[3], hi[3];
+        r->list.visited++;
+        lod_region(lay, id, lo, hi);
+        if (frustum_culls_box((const double (*)[4])planes, lo, hi)) {
+            r->list.culled_frustum++;
+            continue;
+        }
+        if (renderer_brick_empty(r, id)) {
+            r->list.culled_empty++;
+            continue;
+        }
+        rc = list_push(&r->list, id);
+    }
+    if (rc < 0)
+        return rc;
+    keep_visible(r, v, 1, x0, y0, w, h);
+    st->cull_s += bw_now() - t0;
+    return draw_list(r, v, 1, x0, y0, w, h, step, out, st);
 }

@@ -12,6 +12,7 @@
 #include "camera.h"
 #include "cl.h"
 #include "image.h"
+#include "lod.h"
 #include "store.h"
 #include "tf.h"
 
@@ -39,6 +40,15 @@ struct render_opts {
     int empty_skip;          /* drop bricks transparent under the TF */
 };
 
+/* Clipping: samples outside the box or any plane are not taken, bricks
+ * wholly outside are neither fetched nor drawn. */
+struct render_clip {
+    int box;                    /* 1: lo/hi in force */
+    double lo[3], hi[3];
+    int nplanes;                /* <= BW_MAX_CLIP; kept: n.p + d >= 0 */
+    double planes[BW_MAX_CLIP][4];
+};
+
 struct render_stats {
     int64_t tiles, bricks_visible, bricks_drawn;
     int64_t dev_hits, dev_misses, bytes_uploaded;
@@ -54,10 +64,30 @@ void renderer_destroy(struct renderer *r);
 const char *renderer_device(const struct renderer *r);
 /* Sets the TF (in input units) for the next tiles. */
 int renderer_set_tf(struct renderer *r, const struct tf *tf);
-/* Renders canvas rectangle (x0, y0, out->w, out->h) of view v into out
- * (premultiplied RGBA), adding to *st. */
+/* Samples per voxel (> 0, finite) for the next tiles; -BW_EARG otherwise. */
+int renderer_set_sampling(struct renderer *r, double sampling);
+/* Clipping for the next tiles (NULL: none). */
+void renderer_set_clip(struct renderer *r, const struct render_clip *c);
+const struct render_clip *renderer_clip(const struct renderer *r);
+/* Renders canvas rectangle (x0, y0, out->w, out->h) of view v at the fixed
+ * level of the options into out (premultiplied RGBA), adding to *st. */
 int renderer_tile(struct renderer *r, const struct view *v, int64_t x0, int64_t y0,
                   struct image *out, struct render_stats *st);
+/* Renders pass `pass` of cut c (lod.h) over canvas rectangle (x0, y0, w, h)
+ * into out, which holds ceil(w/step) x ceil(h/step) pixels: pixel (i, j) is
+ * the canvas point (x0 + (i+0.5) step, y0 + (j+0.5) step) -- step 1 is the
+ * full density, 2 and 4 the coarse pixels of a moving camera.  Samples sit
+ * on the nested lattices of kernels/shared.h: level l at lod_level_stride(l)
+ * times the finest step for the sampling rate. */
+int renderer_tile_pass(struct renderer *r, const struct view *v, const struct lod_cut *c,
+                       int pass, int64_t x0, int64_t y0, int w, int h, int step,
+                       struct image *out, struct render_stats *st);
+/* 1 when brick id is transparent under the current TF (empty-space
+ * skipping on). */
+int renderer_brick_empty(const struct renderer *r, int64_t id);
+/* The TF's opacity summary (for lod_params.ctf); NULL before a TF is set or
+ * with empty-space skipping off. */
+const struct cull_tf *renderer_cull_tf(const struct renderer *r);
 
 /* The level-spacing convention: sample spacing in depth for level l at
  * sampling F (smallest voxel width of l / F), and s0 (smallest finest

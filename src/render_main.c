@@ -29,7 +29,9 @@
 struct args {
     const char *store, *wall, *camera, *tf, *out, *stats, *shard_dir, *log_dir;
     int frames, max_frames, level, png16, exr, mosaic, bezels, tf_rescale, device, quiet;
-    double sampling, ert;
+    double sampling, ert, lod_error;
+    int progressive;
+    struct render_clip clip;
     size_t device_mem, ram_mem;
     enum bwcl_bricks bricks;
     float bg[3];
@@ -51,7 +53,13 @@ static void usage(FILE *f)
         "  --out DIR            output directory (required)\n"
         "  --frames K           frames; an orbit advances 360/K degrees a frame (default 1)\n"
         "  --max-frames M       render only the first M of the K frames (default all)\n"
-        "  --level L            octree level drawn, 0 = root (default: the finest)\n"
+        "  --lod-error T        level of detail: each brick at the coarsest level whose voxel\n"
+        "                       covers at most T pixels (default 1; 0 = the finest everywhere)\n"
+        "  --level L            draw exactly octree level L, 0 = root (instead of --lod-error)\n"
+        "  --progressive        also write every refinement pass as\n"
+        "                       DIR/tile_c{col}_r{row}_{frame:05d}_p{pass}.png\n"
+        "  --clip-box X0,Y0,Z0,X1,Y1,Z1  draw only inside this box (world units)\n"
+        "  --clip-plane NX,NY,NZ,D       draw only where NX*x+NY*y+NZ*z+D >= 0 (up to 6)\n"
         "  --sampling F         samples per voxel of the level drawn (default 1)\n"
         "  --ert A              early ray termination opacity (default 1 - q/2 for the\n"
         "                       finest output quantum q: 8-bit PNG 0.99804, 16-bit PNG\n"
@@ -78,7 +86,8 @@ static int parse_args(int argc, char **argv, struct args *a)
 {
     enum { O_STORE = 256, O_WALL, O_CAMERA, O_TF, O_OUT, O_FRAMES, O_LEVEL, O_SAMPLING,
            O_ERT, O_MAXF, O_DEVICE, O_DBRICKS, O_DMEM, O_RMEM, O_SHARDDIR, O_PNG16, O_EXR,
-           O_MOSAIC, O_BEZELS, O_BG, O_STATS, O_LOGDIR, O_RESCALE, O_NOSKIP, O_QUIET };
+           O_MOSAIC, O_BEZELS, O_BG, O_STATS, O_LOGDIR, O_RESCALE, O_NOSKIP, O_QUIET,
+           O_LOD, O_PROG, O_CLIPBOX, O_CLIPPLANE };
     static const struct option opts[] = {
         {"store", 1, 0, O_STORE}, {"wall", 1, 0, O_WALL}, {"camera", 1, 0, O_CAMERA},
         {"tf", 1, 0, O_TF}, {"out", 1, 0, O_OUT}, {"frames", 1, 0, O_FRAMES}, {"max-frames", 1, 0, O_MAXF},
@@ -89,7 +98,9 @@ static int parse_args(int argc, char **argv, struct args *a)
         {"mosaic", 0, 0, O_MOSAIC}, {"mosaic-bezels", 0, 0, O_BEZELS},
         {"background", 1, 0, O_BG}, {"stats", 1, 0, O_STATS}, {"log-dir", 1, 0, O_LOGDIR},
         {"tf-rescale", 0, 0, O_RESCALE}, {"no-empty-skip", 0, 0, O_NOSKIP},
-        {"quiet", 0, 0, O_QUIET}, {"help", 0, 0, 'h'}, {0, 0, 0, 0}};
+        {"quiet", 0, 0, O_QUIET}, {"lod-error", 1, 0, O_LOD}, {"progressive", 0, 0, O_PROG},
+        {"clip-box", 1, 0, O_CLIPBOX}, {"clip-plane", 1, 0, O_CLIPPLANE},
+        {"help", 0, 0, 'h'}, {0, 0, 0, 0}};
     memset(a, 0, sizeof *a);
     a->wall = "desktop";
     a->camera = "orbit:azimuth=30,elevation=20,distance=1.5";
@@ -97,6 +108,7 @@ static int parse_args(int argc, char **argv, struct args *a)
     a->frames = 1;
     a->level = -1;
     a->sampling = 1;
+    a->lod_error = 1;
     a->ert = -1;   /* chosen from the outputs below */
     a->device = -1;
     a->device_mem = (size_t)512 << 20;
@@ -176,6 +188,33 @@ static int parse_args(int argc, char **argv, struct args *a)
         case O_RESCALE: a->tf_rescale = 1; break;
         case O_NOSKIP: a->empty_skip = 0; break;
         case O_QUIET: a->quiet = 1; break;
+        case O_LOD:
+            if (args_double(optarg, 0, 1e3, &a->lod_error) < 0)
+                return bw_error(BW_EARG, "--lod-error: bad value '%s' (0..1000 pixels)", optarg);
+            break;
+        case O_PROG: a->progressive = 1; break;
+        case O_CLIPBOX: {
+            double b[6];
+            if (args_doubles(optarg, 6, b) < 0 || !(b[0] < b[3] && b[1] < b[4] && b[2] < b[5]))
+                return bw_error(BW_EARG, "--clip-box: bad value '%s' (X0,Y0,Z0,X1,Y1,Z1 with "
+                                "X0 < X1, Y0 < Y1, Z0 < Z1)", optarg);
+            a->clip.box = 1;
+            for (int k = 0; k < 3; k++) {
+                a->clip.lo[k] = b[k];
+                a->clip.hi[k] = b[k + 3];
+            }
+            break;
+        }
+        case O_CLIPPLANE: {
+            double q[4];
+            if (a->clip.nplanes == BW_MAX_CLIP)
+                return bw_error(BW_EARG, "--clip-plane: at most %d planes", BW_MAX_CLIP);
+            if (args_doubles(optarg, 4, q) < 0 || (q[0] == 0 && q[1] == 0 && q[2] == 0))
+                return bw_error(BW_EARG, "--clip-plane: bad value '%s' (NX,NY,NZ,D with a "
+                                "non-zero normal)", optarg);
+            memcpy(a->clip.planes[a->clip.nplanes++], q, sizeof q);
+            break;
+        }
         case 'h': return 1;
         default:
             return bw_error(BW_EARG, "unknown or incomplete option '%s' (see --help)", argv[optind - 1]);
@@ -261,6 +300,13 @@ struct job {
     int mosaic_w, mosaic_h;
     char *rows;              /* stats CSV rows of this rank */
     size_t rows_len;
+    /* level of detail (--level not given) */
+    int lod;
+    struct lod_history hist;
+    struct lod_cut cut;
+    struct lod_tiles lt;
+    double (*tile_rect)[4];
+    int *tile_owner;
 };
 
 static int open_job(struct job *j)
@@ -307,7 +353,50 @@ static int setup_render(struct job *j)
                              a->device, a->empty_skip};
     if (!(j->r = renderer_create(j->s, &ro, &src)))
         return -1;
+    renderer_set_clip(j->r, &a->clip);
+    j->lod = a->level < 0;
+    if (j->lod) {
+        const struct wall *w = &j->sc.wall;
+        int ntiles = w->cols * w->rows;
+        if (lod_history_init(&j->hist, store_layout(j->s)) < 0)
+            return -1;
+        j->tile_rect = malloc(sizeof *j->tile_rect * (size_t)ntiles);
+        j->tile_owner = malloc(sizeof *j->tile_owner * (size_t)ntiles);
+        if (!j->tile_rect || !j->tile_owner)
+            return bw_error(BW_ENOMEM, "no memory");
+        for (int t = 0; t < ntiles; t++) {
+            int64_t x0, y0;
+            wall_tile_origin(w, t % w->cols, t / w->cols, &x0, &y0);
+            j->tile_rect[t][0] = (double)x0;
+            j->tile_rect[t][1] = (double)y0;
+            j->tile_rect[t][2] = w->tile_w;
+            j->tile_rect[t][3] = w->tile_h;
+            j->tile_owner[t] = dist_tile_owner(t, j->size);
+        }
+        j->lt = (struct lod_tiles){ntiles, j->size, (const double (*)[4])j->tile_rect,
+                                   j->tile_owner};
+    }
     return renderer_set_tf(j->r, &j->sc.tf);
+}
+
+/* The cut of view v for this frame (lod.h), the same on every rank. */
+static int build_cut(struct job *j, const struct view *v)
+{
+    const struct args *a = &j->a;
+    struct lod_params lp = {0};
+    lp.error_px = a->lod_error;
+    lp.hysteresis = 0.1;
+    lp.max_level = -1;
+    lp.budget_bytes = a->ram_mem < a->device_mem ? a->ram_mem : a->device_mem;
+    lp.tiles = &j->lt;
+    lp.ctf = renderer_cull_tf(j->r);
+    const struct render_clip *c = renderer_clip(j->r);
+    lp.clip_box = c->box;
+    memcpy(lp.clip_lo, c->lo, sizeof lp.clip_lo);
+    memcpy(lp.clip_hi, c->hi, sizeof lp.clip_hi);
+    lp.nplanes = c->nplanes;
+    memcpy(lp.planes, c->planes, sizeof lp.planes);
+    return lod_cut_build(j->s, v, &lp, &j->hist, &j->cut);
 }
 
 static int append_row(struct job *j, const char *row)
@@ -322,19 +411,17 @@ static int append_row(struct job *j, const char *row)
     return 0;
 }
 
-static int render_frame(struct job *j, int frame)
+/* Renders one pass of frame `frame` on this rank's tiles (pass < 0: the
+ * fixed --level), writes them -- the pass files with --progressive, the
+ * frame's own names for the final pass -- and appends the stats row. */
+static int render_pass(struct job *j, int frame, const struct view *v, int pass, int final)
 {
     const struct args *a = &j->a;
     const struct wall *w = &j->sc.wall;
-    double vlo[3], vhi[3];
-    struct view v;
-    int rc;
-    oct_volume_box(store_layout(j->s), vlo, vhi);
-    if ((rc = scene_view(&j->sc, vlo, vhi, frame, &v)) < 0)
-        return rc;
     double t0 = bw_now(), write_s = 0, last_note = 0;
     struct render_stats st = {0};
     struct fetch_stats f0, f1;
+    int rc;
     fetcher_get_stats(j->fetch, &f0);
     int ntiles = w->cols * w->rows;
     for (int t = 0; t < ntiles; t++) {
@@ -344,17 +431,28 @@ static int render_frame(struct job *j, int frame)
         int64_t x0, y0;
         wall_tile_origin(w, col, row, &x0, &y0);
         struct image *im = j->tiles[t];
-        if ((rc = renderer_tile(j->r, &v, x0, y0, im, &st)) < 0)
+        rc = pass < 0 ? renderer_tile(j->r, v, x0, y0, im, &st)
+                      : renderer_tile_pass(j->r, v, &j->cut, pass, x0, y0, im->w, im->h, 1, im,
+                                           &st);
+        if (rc < 0)
             return rc;
         double tw = bw_now();
         char path[4096];
-        scene_tile_path(path, sizeof path, a->out, col, row, frame, "png");
-        if ((rc = image_write_png(im, path, a->png16 ? 16 : 8, a->bg)) < 0)
-            return rc;
-        if (a->exr) {
-            scene_tile_path(path, sizeof path, a->out, col, row, frame, "exr");
-            if ((rc = image_write_exr(im, path)) < 0)
+        if (a->progressive && pass >= 0) {
+            snprintf(path, sizeof path, "%s/tile_c%d_r%d_%05d_p%d.png", a->out, col, row, frame,
+                     pass);
+            if ((rc = image_write_png(im, path, a->png16 ? 16 : 8, a->bg)) < 0)
                 return rc;
+        }
+        if (final) {
+            scene_tile_path(path, sizeof path, a->out, col, row, frame, "png");
+            if ((rc = image_write_png(im, path, a->png16 ? 16 : 8, a->bg)) < 0)
+                return rc;
+            if (a->exr) {
+                scene_tile_path(path, sizeof path, a->out, col, row, frame, "exr");
+                if ((rc = image_write_exr(im, path)) < 0)
+                    return rc;
+            }
         }
         write_s += bw_now() - tw;
         /* a progress line for long frames (rank 0's tiles stand for all) */
@@ -367,11 +465,13 @@ static int render_frame(struct job *j, int frame)
     }
     double frame_s = bw_now() - t0;
     fetcher_get_stats(j->fetch, &f1);
+    int first = pass <= 0 || !a->progressive;
     char line[1024];
     snprintf(line, sizeof line,
-             "%d,%d,%lld,%lld,%lld,%lld,%lld,%llu,%llu,%llu,%llu,%.6f,%llu,%llu,%.6f,"
-             "%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%.1f,%.1f\n",
-             frame, j->rank, (long long)st.tiles, (long long)st.bricks_visible,
+             "%d,%d,%d,%lld,%lld,%lld,%lld,%lld,%llu,%llu,%llu,%llu,%.6f,%llu,%llu,%.6f,"
+             "%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%.1f,%.1f,%lld,%lld\n",
+             frame, j->rank, pass < 0 ? a->level : pass, (long long)st.tiles,
+             (long long)st.bricks_visible,
              (long long)st.bricks_drawn, (long long)st.dev_hits, (long long)st.dev_misses,
              (unsigned long long)(f1.ram_hits - f0.ram_hits),
              (unsigned long long)(f1.ram_misses - f0.ram_misses),
@@ -380,15 +480,44 @@ static int render_frame(struct job *j, int frame)
              (unsigned long long)(f1.local_reads - f0.local_reads),
              (unsigned long long)(f1.local_bytes - f0.local_bytes), f1.local_s - f0.local_s,
              st.cull_s, st.fetch_s, st.upload_s, st.kernel_s, st.readback_s, write_s, frame_s,
-             peak_rss_mib(), anon_rss_mib());
+             peak_rss_mib(), anon_rss_mib(), (long long)(j->lod ? j->cut.coarsened : 0),
+             (long long)(j->lod && first ? j->cut.changes : 0));
     if ((rc = append_row(j, line)) < 0)
         return rc;
-    double slowest = j->size > 1 ? dist_max_double(frame_s) : frame_s;
-    if (j->rank == 0 && !a->quiet)
-        printf("frame %d: %.3f s (slowest rank), rank 0: %lld tiles, %lld bricks drawn, "
-               "%llu remote, %llu local reads\n", frame, slowest, (long long)st.tiles,
-               (long long)st.bricks_drawn, (unsigned long long)(f1.remote_gets - f0.remote_gets),
-               (unsigned long long)(f1.local_reads - f0.local_reads));
+    if (final) {
+        double slowest = j->size > 1 ? dist_max_double(frame_s) : frame_s;
+        if (j->rank == 0 && !a->quiet)
+            printf("frame %d: %.3f s (slowest rank), rank 0: %lld tiles, %lld bricks drawn, "
+                   "%llu remote, %llu local reads\n", frame, slowest, (long long)st.tiles,
+                   (long long)st.bricks_drawn,
+                   (unsigned long long)(f1.remote_gets - f0.remote_gets),
+                   (unsigned long long)(f1.local_reads - f0.local_reads));
+    }
+    return 0;
+}
+
+/* One batch frame: the fixed level, or the cut's passes (all of them with
+ * --progressive, else the last only). */
+static int render_frame(struct job *j, int frame)
+{
+    double vlo[3], vhi[3];
+    struct view v;
+    int rc;
+    oct_volume_box(store_layout(j->s), vlo, vhi);
+    if ((rc = scene_view(&j->sc, vlo, vhi, frame, &v)) < 0)
+        return rc;
+    if (!j->lod)
+        return render_pass(j, frame, &v, -1, 1);
+    if ((rc = build_cut(j, &v)) < 0)
+        return rc;
+    int last = j->cut.deepest;
+    for (int p = j->a.progressive ? 0 : last; p <= last; p++) {
+        /* every rank has drawn pass p-1 before anyone publishes pass p */
+        if (j->a.progressive && j->size > 1 && p > 0 && (rc = dist_barrier()) < 0)
+            return rc;
+        if ((rc = render_pass(j, frame, &v, p, p == last)) < 0)
+            return rc;
+    }
     return 0;
 }
 
@@ -440,6 +569,10 @@ static void close_job(struct job *j)
     free(j->tiles);
     free(j->mosaic);
     renderer_destroy(j->r);
+    lod_cut_free(&j->cut);
+    lod_history_free(&j->hist);
+    free(j->tile_rect);
+    free(j->tile_owner);
     fetcher_destroy(j->fetch);
     dist_mem_destroy(j->mem);
     scene_free(&j->sc);
@@ -487,10 +620,10 @@ static int write_stats(struct job *j)
         free(all);
         return bw_error(BW_EIO, "--stats: %s: cannot create: %s", j->a.stats, strerror(errno));
     }
-    fprintf(f, "frame,rank,tiles,bricks_visible,bricks_drawn,dev_hits,dev_misses,ram_hits,"
+    fprintf(f, "frame,rank,pass,tiles,bricks_visible,bricks_drawn,dev_hits,dev_misses,ram_hits,"
                "ram_misses,remote_gets,remote_bytes,remote_s,disk_reads,disk_bytes,disk_s,"
                "cull_s,fetch_s,upload_s,kernel_s,readback_s,write_s,frame_s,peak_rss_mib,"
-               "anon_rss_mib\n");
+               "anon_rss_mib,lod_coarsened,level_changes\n");
     fputs(j->size > 1 ? all : (j->rows ? j->rows : ""), f);
     free(all);
     if (fclose(f) != 0)

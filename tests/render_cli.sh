@@ -45,8 +45,9 @@ BRICKWALL_DEVICE=nope $R --store "$T/ml" --out "$T/x6" > /dev/null 2> "$T/dev.er
 [ $? -eq 1 ] && grep -q BRICKWALL_DEVICE "$T/dev.err" && ok "BRICKWALL_DEVICE=nope refused" || bad "BRICKWALL_DEVICE=nope: $(cat "$T/dev.err")"
 
 # outputs: names, 16-bit PNG, EXR, mosaic with and without bezels equal the tiles
-$R --store "$T/ml" --wall 2x2 --frames 2 --png16 --exr --mosaic-bezels --out "$T/a" --quiet > /dev/null 2>&1
-$R --store "$T/ml" --wall 2x2 --frames 2 --mosaic --out "$T/b" --quiet > /dev/null 2>&1
+# (one --ert for both: by default it follows the output's quantum)
+$R --store "$T/ml" --wall 2x2 --frames 2 --png16 --exr --mosaic-bezels --ert 0.999 --out "$T/a" --quiet > /dev/null 2>&1
+$R --store "$T/ml" --wall 2x2 --frames 2 --mosaic --ert 0.999 --out "$T/b" --quiet > /dev/null 2>&1
 n=$(ls "$T/a"/tile_c*_r*_0000[01].png "$T/a"/tile_c*_r*_0000[01].exr 2>/dev/null | wc -l)
 [ "$n" -eq 16 ] && ok "8 PNG + 8 EXR tiles named tile_c{col}_r{row}_{frame:05d}" || bad "tile files: $n"
 "${PYTHON:-/usr/bin/python3}" - "$T" <<'PY' && ok "16-bit PNGs; mosaics equal the 8-bit tiles, bezels grey" || bad "mosaic/png16 check"

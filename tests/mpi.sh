@@ -76,7 +76,9 @@ fi
 # shards, which the kernel reclaims at will; it is reported, not bounded.)
 OVERHEAD_MIB=64    # index, coarse part, tile buffers, PoCL/MPI heaps: ~20 measured
 "$BUILD/brickwall-prep" --synthetic gradient:512 --brick 64 --shards 4 -o "$T/big" --quiet >/dev/null
-B="$BUILD/brickwall-render --store $T/big --wall tests/data/wall_small.json --camera orbit:azimuth=30,elevation=20 --tf rainbow --frames 2 --quiet"
+# --lod-error 0: the finest level whatever the budgets (bricks stream through
+# the caches), so the pictures cannot depend on them
+B="$BUILD/brickwall-render --store $T/big --wall tests/data/wall_small.json --camera orbit:azimuth=30,elevation=20 --tf rainbow --frames 2 --quiet --lod-error 0"
 $B --out "$T/big1" > /dev/null 2>&1 || bad "512^3 on one rank"
 if run 4 $B --out "$T/big4" --ram-mem 16M --device-mem 8M --stats "$T/big4.csv" > "$T/big4.log" 2>&1; then
   same_big=1

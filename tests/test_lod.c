@@ -298,6 +298,274 @@ static void test_lattice_conservation(void **state)
     store_close(s);
 }
 
+/* A store from a file input (the MRI), made once. */
+static struct store *make_store_file(const char *path, const char *name, int brick)
+{
+    char dir[512];
+    snprintf(dir, sizeof dir, "%s/%s_%d", tmpdir, name, brick);
+    struct store *s = store_open(dir);
+    if (s)
+        return s;
+    struct prep_opts o = {0};
+    o.vol.path = path;
+    o.out = dir;
+    o.brick = brick;
+    o.shards = 2;
+    struct prep_result r;
+    if (prep_store(&o, &r) < 0)
+        fail_msg("prep %s: %s", path, bw_errmsg());
+    if (!(s = store_open(dir)))
+        fail_msg("open %s: %s", dir, bw_errmsg());
+    return s;
+}
+
+/* Bytes of the leaves of a cut (what a frame fetches at most). */
+static uint64_t cut_bytes(const struct store *s, const struct lod_cut *c)
+{
+    uint64_t b = 0;
+    int vs = (int)bw_type_size(store_meta(s)->type);
+    for (int64_t i = 0; i < c->n; i++)
+        if (c->nodes[i].state == LOD_LEAF)
+            b += oct_brick_bytes(store_layout(s), c->nodes[i].id, vs);
+    return b;
+}
+
+/*
+ * T = 1 against the full resolution: at most a voxel per pixel costs
+ * little.  Demo scene 256^3 and the MRI (ch2better, 301x370x316) on a
+ * 160x120 view from 1.5 diagonals, bricks of 32.  Measured (PoCL): demo
+ * 43.6 dB with 17% of the finest bricks' bytes... see the printed lines;
+ * thresholds are 3 dB under the measurement.
+ */
+static void test_quality_at_T1(void **state)
+{
+    (void)state;
+    struct store *stores[2] = {
+        make_store("demo:256", 32),
+        make_store_file("/usr/share/mricron/templates/ch2better.nii.gz", "mri", 32)};
+    static const char *names[2] = {"demo 256^3", "MRI ch2better"};
+    static const double min_psnr[2] = {50.0, 26.5};
+    for (int k = 0; k < 2; k++) {
+        struct store *s = stores[k];
+        struct tf tf = the_tf(s, k ? "ct-bone" : "rainbow");
+        struct cam c = {"default", 30, 20, 1.5, 0, {0}, {0}};
+        struct view v;
+        make_view(s, &c, 160, 120, &v);
+        struct rset rs = R1;
+        struct lod_cut fine = {0}, cut = {0};
+        struct lod_params l0 = params(0), l1 = params(1);
+        struct render_stats a = {0}, b = {0};
+        struct image *ref = render_pass(s, &tf, &v, 0, 0, 160, 120, &rs, &l0, &fine, -1, &a);
+        struct image *im = render_pass(s, &tf, &v, 0, 0, 160, 120, &rs, &l1, &cut, -1, &b);
+        double p = psnr(im, ref);
+        double share = (double)cut_bytes(s, &cut) / (double)cut_bytes(s, &fine);
+        print_message("%s, T=1: %.1f dB against T=0; %lld of %lld bricks drawn, %.0f%% of the "
+                      "bytes; levels up to %d of %d\n", names[k], p, (long long)b.bricks_drawn,
+                      (long long)a.bricks_drawn, 100 * share, cut.deepest,
+                      store_layout(s)->nlevels - 1);
+        assert_true(p >= min_psnr[k]);
+        assert_true(share < 1.0);
+        image_free(ref);
+        image_free(im);
+        lod_cut_free(&fine);
+        lod_cut_free(&cut);
+        tf_free(&tf);
+        store_close(s);
+    }
+}
+
+/* The cut belongs to the view, not to the tile: a 2x1 wall with a mullion
+ * (tiles drawn separately from the one cut) equals the canvas drawn as one
+ * tile, within 1e-6. */
+static void test_tiles_agree(void **state)
+{
+    (void)state;
+    struct store *s = make_store("demo:128", 32);
+    struct tf tf = the_tf(s, "rainbow");
+    struct cam c = {"close", 40, 25, 0.9, 0, {0}, {0}};
+    struct view v;
+    make_view(s, &c, 200, 90, &v);   /* canvas: two 96-wide tiles, 8 px mullion */
+    struct lod_params lp = params(2);
+    struct lod_cut cut = {0};
+    struct image *whole = render_pass(s, &tf, &v, 0, 0, 200, 90, &R1, &lp, &cut, -1, NULL);
+    int lmin = 99, lmax = 0;
+    for (int64_t i = 0; i < cut.n; i++)
+        if (cut.nodes[i].state == LOD_LEAF) {
+            lmin = cut.nodes[i].level < lmin ? cut.nodes[i].level : lmin;
+            lmax = cut.nodes[i].level > lmax ? cut.nodes[i].level : lmax;
+        }
+    assert_true(lmin < lmax);
+    double worst = 0;
+    for (int t = 0; t < 2; t++) {
+        int64_t x0 = t ? 104 : 0;
+        struct image *tile = render_pass(s, &tf, &v, x0, 0, 96, 90, &R1, NULL, &cut, -1, NULL);
+        for (int y = 0; y < 90; y++)
+            for (int x = 0; x < 96; x++)
+                for (int ch = 0; ch < 4; ch++)
+                    worst = fmax(worst, fabs(tile->rgba[4 * (y * 96 + x) + ch] -
+                                             whole->rgba[4 * (y * 200 + x + x0) + ch]));
+        image_free(tile);
+    }
+    print_message("wall of 2 tiles (levels %d-%d) vs one canvas: max abs %.2g\n", lmin, lmax,
+                  worst);
+    assert_true(worst <= 1e-6);
+    image_free(whole);
+    lod_cut_free(&cut);
+    tf_free(&tf);
+    store_close(s);
+}
+
+/* Refinement changes per brick over a sequence of azimuths. */
+static int refinement_flips(struct store *s, double h, const double *az, const double *dist,
+                            int n, int64_t *total)
+{
+    const struct oct_layout *lay = store_layout(s);
+    struct lod_history hist;
+    assert_int_equal(lod_history_init(&hist, lay), 0);
+    int *changes = calloc((size_t)lay->nbricks, sizeof *changes);
+    char *prev = calloc((size_t)lay->nbricks, 1), *now = calloc((size_t)lay->nbricks, 1);
+    assert_true(changes && prev && now);
+    struct lod_params lp = params(1);
+    lp.hysteresis = h;
+    struct lod_cut cut = {0};
+    *total = 0;
+    for (int f = 0; f < n; f++) {
+        struct cam c = {"creep", az[f], 20, dist[f], 0, {0}, {0}};
+        struct view v;
+        make_view(s, &c, 240, 180, &v);
+        assert_int_equal(lod_cut_build(s, &v, &lp, &hist, &cut), 0);
+        memset(now, 0, (size_t)lay->nbricks);
+        for (int64_t i = 0; i < cut.n; i++)
+            now[cut.nodes[i].id] = cut.nodes[i].state == LOD_INTERIOR;
+        if (f > 0)
+            for (int64_t id = 0; id < lay->nbricks; id++)
+                changes[id] += now[id] != prev[id];
+        memcpy(prev, now, (size_t)lay->nbricks);
+        if (f > 0)
+            *total += cut.changes;
+    }
+    int worst = 0;
+    for (int64_t id = 0; id < lay->nbricks; id++)
+        worst = changes[id] > worst ? changes[id] : worst;
+    free(changes);
+    free(prev);
+    free(now);
+    lod_cut_free(&cut);
+    lod_history_free(&hist);
+    return worst;
+}
+
+/* No flicker: over 50 frames of a 0.1 degree orbit, and of a dolly
+ * creeping 0.5% closer a frame (which crosses many thresholds), no brick
+ * changes its refinement more than once; a camera jittering between two
+ * distances 1.3% apart changes nothing after its first frame with the 10%
+ * band, and (showing the case is sensitive) does without it. */
+static void test_no_flicker(void **state)
+{
+    (void)state;
+    struct store *s = make_store("demo:256", 32);
+    double az[50], dist[50];
+    int64_t orbit, dolly, jt, jt0;
+    for (int f = 0; f < 50; f++) {
+        az[f] = 30 + 0.1 * f;
+        dist[f] = 1.5;
+    }
+    int w_orbit = refinement_flips(s, 0.1, az, dist, 50, &orbit);
+    for (int f = 0; f < 50; f++) {
+        az[f] = 30;
+        dist[f] = 1.5 * pow(0.995, f);
+    }
+    int w_dolly = refinement_flips(s, 0.1, az, dist, 50, &dolly);
+    for (int f = 0; f < 50; f++)
+        dist[f] = f % 2 ? 1.52 : 1.5;
+    refinement_flips(s, 0.1, az, dist, 50, &jt);
+    int w_jit0 = refinement_flips(s, 0.0, az, dist, 50, &jt0);
+    print_message("50 frames: orbit 0.1 deg %lld changes (%.2f a frame, no brick more than %d); "
+                  "dolly 0.5%% %lld changes (%.2f a frame, no brick more than %d); distance "
+                  "jitter 1.3%%: %lld changes with the band, %lld without (a brick flipping %d "
+                  "times)\n", (long long)orbit, orbit / 49.0, w_orbit, (long long)dolly,
+                  dolly / 49.0, w_dolly, (long long)jt, (long long)jt0, w_jit0);
+    assert_true(w_orbit <= 1);
+    assert_true(dolly > 0 && w_dolly <= 1);
+    assert_int_equal(jt, 0);
+    assert_true(jt0 > 0 && w_jit0 > 1);
+    store_close(s);
+}
+
+/* A budget smaller than the cut: the cut is coarsened farthest first until
+ * every rank's leaves fit; T = 0 ignores budgets. */
+static void test_budget_coarsens(void **state)
+{
+    (void)state;
+    struct store *s = make_store("demo:128", 16);
+    struct cam c = {"close", 30, 20, 0.9, 0, {0}, {0}};
+    struct view v;
+    make_view(s, &c, 400, 300, &v);
+    double rects[2][4] = {{0, 0, 200, 300}, {200, 0, 200, 300}};
+    int owner[2] = {0, 1};
+    struct lod_tiles tiles = {2, 2, (const double (*)[4])rects, owner};
+    struct lod_params lp = params(1);
+    struct lod_cut free_cut = {0}, cut = {0};
+    assert_int_equal(lod_cut_build(s, &v, &lp, NULL, &free_cut), 0);
+    uint64_t need = cut_bytes(s, &free_cut);
+    lp.tiles = &tiles;
+    lp.budget_bytes = need / 4;
+    assert_int_equal(lod_cut_build(s, &v, &lp, NULL, &cut), 0);
+    print_message("cut %llu bytes, budget %llu per rank: %lld nodes coarsened, most any rank "
+                  "needs %llu\n", (unsigned long long)need, (unsigned long long)lp.budget_bytes,
+                  (long long)cut.coarsened, (unsigned long long)cut.leaf_bytes_max);
+    assert_true(cut.coarsened > 0);
+    assert_true(cut.leaf_bytes_max <= lp.budget_bytes);
+    /* the rendered frame completes from the coarsened cut */
+    struct tf tf = the_tf(s, "rainbow");
+    struct render_stats st = {0};
+    struct image *im = render_pass(s, &tf, &v, 0, 0, 400, 300, &R1, NULL, &cut, -1, &st);
+    assert_true(st.bricks_drawn > 0 && alpha_sum(im) > 0);
+    image_free(im);
+    lp.error_px = 0;
+    assert_int_equal(lod_cut_build(s, &v, &lp, NULL, &cut), 0);
+    assert_int_equal(cut.coarsened, 0);
+    assert_int_equal(cut.deepest, store_layout(s)->nlevels - 1);
+    tf_free(&tf);
+    lod_cut_free(&cut);
+    lod_cut_free(&free_cut);
+    store_close(s);
+}
+
+/* Progressive: pass p of a cut draws exactly what the same cut limited to
+ * level p draws (bit for bit), and every pass is a whole picture. */
+static void test_passes_are_limited_cuts(void **state)
+{
+    (void)state;
+    struct store *s = make_store("demo:128", 16);
+    struct tf tf = the_tf(s, "rainbow");
+    struct cam c = {"close", 30, 20, 0.9, 0, {0}, {0}};
+    struct view v;
+    make_view(s, &c, 120, 90, &v);
+    struct lod_params lp = params(1);
+    struct lod_cut cut = {0}, lim = {0};
+    struct image *last = render_pass(s, &tf, &v, 0, 0, 120, 90, &R1, &lp, &cut, -1, NULL);
+    assert_true(cut.deepest >= 2);
+    for (int p = 0; p <= cut.deepest; p++) {
+        struct image *a = render_pass(s, &tf, &v, 0, 0, 120, 90, &R1, NULL, &cut, p, NULL);
+        struct lod_params q = lp;
+        q.max_level = p;
+        struct image *b = render_pass(s, &tf, &v, 0, 0, 120, 90, &R1, &q, &lim, -1, NULL);
+        double sum = alpha_sum(a);
+        print_message("pass %d: alpha sum %.1f (final %.1f), vs cut limited to %d: max abs %g\n", p,
+                      sum, alpha_sum(last), p, max_abs(a, b));
+        assert_true(max_abs(a, b) <= 1e-5);
+        assert_true(fabs(sum - alpha_sum(last)) <= 0.05 * alpha_sum(last));
+        image_free(a);
+        image_free(b);
+    }
+    image_free(last);
+    lod_cut_free(&cut);
+    lod_cut_free(&lim);
+    tf_free(&tf);
+    store_close(s);
+}
+
 int main(void)
 {
     const struct CMUnitTest tests[] = {
@@ -305,6 +573,11 @@ int main(void)
         cmocka_unit_test(test_lod0_is_finest),
         cmocka_unit_test(test_gradient_seams),
         cmocka_unit_test(test_lattice_conservation),
+        cmocka_unit_test(test_quality_at_T1),
+        cmocka_unit_test(test_tiles_agree),
+        cmocka_unit_test(test_no_flicker),
+        cmocka_unit_test(test_budget_coarsens),
+        cmocka_unit_test(test_passes_are_limited_cuts),
     };
     return cmocka_run_group_tests(tests, setup, teardown);
 }

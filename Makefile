@@ -20,7 +20,7 @@ PACKAGES := gcc make pocl-opencl-icd ocl-icd-opencl-dev opencl-headers libopenmp
 # the first python3 on PATH), GNU time.  tests/deps.sh checks that every
 # program and absolute path the tests and scripts use comes from a package
 # in these lists (or one every Debian system has).
-TEST_PACKAGES := mricron-data python3 time
+TEST_PACKAGES := mricron-data python3 time clang libclang-rt-14-dev
 
 ifeq ($(SANITIZE),)
 BUILD    := $(BUILD_DIR)
@@ -59,7 +59,7 @@ TOOLS    := $(BUILD)/brickwall-prep $(BUILD)/brickwall-info \
 TEST_SRC := $(wildcard tests/test_*.c)
 TESTS    := $(TEST_SRC:tests/%.c=$(BUILD)/tests/%) $(BUILD)/tests/mpi_latency
 
-.PHONY: all deps test-deps run test perf clean
+.PHONY: all deps test-deps run test perf fuzz clean
 .SECONDARY:
 all: deps $(TOOLS) $(TESTS)
 
@@ -121,6 +121,46 @@ perf: all $(BUILD)/perf/raymarch
 	sh perf/prep.sh
 	sh perf/render.sh
 	sh perf/scale.sh
+
+# Fuzzing (tests/fuzz/): one libFuzzer harness per parser, built by clang
+# under ASan+UBSan from the parsers' own sources (not the gcc library), into
+# $(BUILD_DIR)/fuzz.  `make test` builds them and tests/fuzz.sh replays the
+# regression inputs and runs each 3 s; `make fuzz FUZZ_S=600` runs each
+# FUZZ_S seconds (FUZZ_TARGETS picks some, FUZZ_JOBS runs that many at once).
+FUZZ_CC      ?= clang
+FUZZ_S       ?= 600
+FUZZ_JOBS    ?= 1
+FUZZ_ALL     := nrrd nifti raw tiff store tf wall camera path control
+FUZZ_TARGETS ?= $(FUZZ_ALL)
+FUZZ_DIR     := $(BUILD_DIR)/fuzz
+FUZZ_CFLAGS  := -std=c11 -g -O1 -fsanitize=fuzzer,address,undefined \
+                -fno-sanitize-recover=all -fno-omit-frame-pointer $(WARN) \
+                -D_DEFAULT_SOURCE -D_FILE_OFFSET_BITS=64 -Isrc -Ipreprocess -MMD -MP
+FUZZ_LIBS    := -lcjson -ltiff -lz -lm -lpthread
+FUZZ_BINS    := $(FUZZ_ALL:%=$(FUZZ_DIR)/fuzz_%)
+FO           := $(FUZZ_DIR)/obj
+FUZZ_COMMON  := $(FO)/tests/fuzz/fuzz_common.o $(FO)/src/bw.o
+FUZZ_VOL_OBJ := $(patsubst %,$(FO)/preprocess/%.o,volume nrrd nifti tiff synthetic) \
+                $(FO)/src/args.o $(FO)/tests/fuzz/fuzz_volume.o $(FUZZ_COMMON)
+FUZZ_JSON_OBJ := $(FO)/src/json.o $(FUZZ_COMMON)
+$(FUZZ_DIR)/fuzz_nrrd $(FUZZ_DIR)/fuzz_nifti $(FUZZ_DIR)/fuzz_raw $(FUZZ_DIR)/fuzz_tiff: $(FUZZ_VOL_OBJ)
+$(FUZZ_DIR)/fuzz_store: $(FO)/src/store.o $(FO)/src/octree.o $(FO)/src/crc32c.o $(FUZZ_COMMON)
+$(FUZZ_DIR)/fuzz_tf: $(FO)/src/tf.o $(FUZZ_JSON_OBJ)
+$(FUZZ_DIR)/fuzz_wall: $(FO)/src/wall.o $(FUZZ_JSON_OBJ)
+$(FUZZ_DIR)/fuzz_camera: $(FO)/src/camera.o $(FUZZ_JSON_OBJ)
+$(FUZZ_DIR)/fuzz_path: $(FO)/src/path.o $(FO)/src/camera.o $(FUZZ_JSON_OBJ)
+$(FUZZ_DIR)/fuzz_control: $(FO)/src/control.o $(FO)/src/camera.o $(FO)/src/tf.o $(FUZZ_JSON_OBJ)
+$(FUZZ_DIR)/fuzz_%: $(FO)/tests/fuzz/fuzz_%.o
+	$(FUZZ_CC) $(FUZZ_CFLAGS) $^ -o $@ $(FUZZ_LIBS)
+$(FO)/%.o: %.c | test-deps
+	@mkdir -p $(dir $@)
+	$(FUZZ_CC) $(FUZZ_CFLAGS) -c $< -o $@
+
+# The fuzzers are part of `make test` (not of the sanitizer-only unit run).
+test: $(if $(SANITIZE),,$(FUZZ_BINS))
+fuzz: $(FUZZ_BINS)
+	@FUZZ_DIR=$(FUZZ_DIR) FUZZ_S=$(FUZZ_S) FUZZ_JOBS=$(FUZZ_JOBS) \
+	    FUZZ_TARGETS="$(FUZZ_TARGETS)" sh tests/fuzz.sh --long
 
 clean:
 	rm -rf build out

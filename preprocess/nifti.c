@@ -175,9 +175,25 @@ int vol__nifti_describe(const char *path, struct vol_src *d)
     slope = getf(hdr + 112, big);
     inter = getf(hdr + 116, big);
     if (isfinite(slope) && slope != 0.0f) {
+        /* The physical values of the type's whole range must stay finite
+         * and apart (their span too), or the store's value mapping is
+         * empty; float data is checked against its own min/max later. */
+        static const double range[][2] = {
+            [BW_U8] = {0, 255}, [BW_U16] = {0, 65535}, [BW_I16] = {-32768, 32767}};
         d->have_scl = 1;
         d->slope = slope;
         d->inter = isfinite(inter) ? inter : 0.0;
+        if (d->type != BW_F32) {
+            double a = d->slope * range[d->type][0] + d->inter;
+            double b = d->slope * range[d->type][1] + d->inter;
+            if (!isfinite(a) || !isfinite(b) || !isfinite(b - a) || a == b)
+                return bw_error(BW_EFORMAT, "%s: fields 'scl_slope' %g and "
+                                "'scl_inter' %g: they map the %s range [%g, %g] "
+                                "to [%g, %g], which is %s", path, d->slope,
+                                d->inter, bw_type_name(d->type),
+                                range[d->type][0], range[d->type][1], a, b,
+                                a == b ? "one value" : "not finite");
+        }
     }
 
     snprintf(d->data_path, sizeof d->data_path, "%s", path);

@@ -79,43 +79,15 @@ static int parse_args(int argc, char **argv, struct args *a)
     a->progress = isatty(2);
     int c;
     long v;
-    double t[3];
     opterr = 0;
     while ((c = getopt_long(argc, argv, "o:h", opts, NULL)) != -1) {
         switch (c) {
         case 'o': a->out = optarg; break;
-        case O_DIMS:
-            if (args_triple(optarg, t) < 0)
-                return bw_error(BW_EARG, "--dims: bad value '%s' (want X,Y,Z)", optarg);
-            for (int i = 0; i < 3; i++) {
-                if (t[i] < 1 || t[i] > 2147483648.0 || t[i] != floor(t[i]))
-                    return bw_error(BW_EARG, "--dims: bad value '%s' (each in 1..2^31)", optarg);
-                a->vol.dims[i] = (int64_t)t[i];
-            }
-            break;
-        case O_TYPE:
-            if (bw_type_parse(optarg, &a->vol.type) < 0)
-                return bw_error(BW_EARG, "--type: bad value '%s' (u8, u16, i16, f32)", optarg);
-            break;
-        case O_ENDIAN:
-            if (strcmp(optarg, "little") && strcmp(optarg, "big"))
-                return bw_error(BW_EARG, "--endian: bad value '%s' (little, big)", optarg);
-            a->vol.big_endian = !strcmp(optarg, "big");
-            break;
-        case O_SPACING:
-            if (args_triple(optarg, a->vol.spacing) < 0 || !(a->vol.spacing[0] > 0) ||
-                !(a->vol.spacing[1] > 0) || !(a->vol.spacing[2] > 0))
-                return bw_error(BW_EARG, "--spacing: bad value '%s' (want A,B,C > 0)", optarg);
-            a->vol.have_spacing = 1;
-            break;
-        case O_RANGE: {
-            char *end;
-            a->vol.range[0] = strtod(optarg, &end);
-            if (*end != ',' || (a->vol.range[1] = strtod(end + 1, &end), *end) ||
-                !isfinite(a->vol.range[0]) || !isfinite(a->vol.range[1]) ||
-                !(a->vol.range[1] > a->vol.range[0]))
-                return bw_error(BW_EARG, "--range: bad value '%s' (want LO,HI with LO < HI)", optarg);
-            a->vol.have_range = 1;
+        case O_DIMS: case O_TYPE: case O_ENDIAN: case O_SPACING: case O_RANGE: {
+            static const char *const raw_opt[] = {"dims", "type", "endian",
+                                                  "spacing", "range"};
+            if (vol_opts_set(&a->vol, raw_opt[c - O_DIMS], optarg) < 0)
+                return -BW_EARG;
             break;
         }
         case O_BRICK:

@@ -25,6 +25,7 @@
 #include "volume.h"
 #include "readers.h"
 #include "synthetic.h"
+#include "args.h"
 
 #include <errno.h>
 #include <fcntl.h>
@@ -441,6 +442,11 @@ static int find_range(struct vol *v)
     }
     if ((rc = stream_finish(v)) < 0)
         return rc;
+    if (!isfinite(lo) || !isfinite(hi) || !isfinite(hi - lo))
+        return bw_error(BW_EFORMAT, "%s: the values span [%g, %g] (after "
+                        "scl_slope %g, scl_inter %g), which a double cannot "
+                        "map", v->src.data_path, lo, hi, v->have_scl ? v->slope : 1.0,
+                        v->have_scl ? v->inter : 0.0);
     v->lo = lo;
     v->hi = hi;
     return 0;
@@ -486,10 +492,59 @@ static int check_opts(const struct vol_opts *o, const char *name)
                                 "must be > 0", name, o->spacing[0], o->spacing[1],
                                 o->spacing[2]);
     if (o->have_range && (!isfinite(o->range[0]) || !isfinite(o->range[1]) ||
-                          !(o->range[0] < o->range[1])))
-        return bw_error(BW_EARG, "%s: --range %g,%g: need lo < hi", name,
+                          !(o->range[0] < o->range[1]) ||
+                          !isfinite(o->range[1] - o->range[0])))
+        return bw_error(BW_EARG, "%s: --range %g,%g: need lo < hi, hi - lo finite", name,
                         o->range[0], o->range[1]);
     return 0;
+}
+
+int vol_opts_set(struct vol_opts *o, const char *opt, const char *value)
+{
+    double t[3];
+
+    if (strcmp(opt, "dims") == 0) {
+        if (args_triple(value, t) < 0)
+            return bw_error(BW_EARG, "--dims: bad value '%s' (want X,Y,Z)", value);
+        for (int i = 0; i < 3; i++) {
+            if (!(t[i] >= 1 && t[i] <= 2147483648.0) || t[i] != floor(t[i]))
+                return bw_error(BW_EARG, "--dims: bad value '%s' (each in 1..2^31)",
+                                value);
+            o->dims[i] = (int64_t)t[i];
+        }
+        return 0;
+    }
+    if (strcmp(opt, "type") == 0) {
+        if (bw_type_parse(value, &o->type) < 0)
+            return bw_error(BW_EARG, "--type: bad value '%s' (u8, u16, i16, f32)",
+                            value);
+        return 0;
+    }
+    if (strcmp(opt, "endian") == 0) {
+        if (strcmp(value, "little") != 0 && strcmp(value, "big") != 0)
+            return bw_error(BW_EARG, "--endian: bad value '%s' (little, big)", value);
+        o->big_endian = strcmp(value, "big") == 0;
+        return 0;
+    }
+    if (strcmp(opt, "spacing") == 0) {
+        if (args_triple(value, t) < 0 || !(t[0] > 0) || !(t[1] > 0) || !(t[2] > 0))
+            return bw_error(BW_EARG, "--spacing: bad value '%s' (want A,B,C > 0)",
+                            value);
+        memcpy(o->spacing, t, sizeof o->spacing);
+        o->have_spacing = 1;
+        return 0;
+    }
+    if (strcmp(opt, "range") == 0) {
+        if (args_doubles(value, 2, t) < 0 || !(t[1] > t[0]) || !isfinite(t[1] - t[0]))
+            return bw_error(BW_EARG, "--range: bad value '%s' (want LO,HI with "
+                            "LO < HI)", value);
+        o->range[0] = t[0];
+        o->range[1] = t[1];
+        o->have_range = 1;
+        return 0;
+    }
+    return bw_error(BW_EARG, "--%s: not a raw-input option (dims, type, endian, "
+                    "spacing, range)", opt);
 }
 
 static int open_synthetic(struct vol *v, const struct vol_opts *o)
@@ -571,9 +626,19 @@ static int open_file(struct vol *v, const struct vol_opts *o)
             stream_close(v);
         }
         v->info.map_lo = v->lo;
-        /* A constant volume maps to stored 0; a map of width 1 keeps the
-         * mapping invertible (stored 0 -> lo) for every consumer. */
-        v->info.map_hi = v->hi > v->lo ? v->hi : v->lo + 1.0;
+        /* A constant volume maps to stored 0; a map of width 1 (or wide
+         * enough to move a value of lo's magnitude, or below lo where
+         * lo + width overflows) keeps the mapping invertible and stored 0
+         * at lo (to a relative 2^-40) for every consumer. */
+        v->info.map_hi = v->hi;
+        if (!(v->hi > v->lo)) {
+            double w = fmax(1.0, ldexp(fabs(v->lo), -40));
+            v->info.map_hi = v->lo + w;
+            if (!isfinite(v->info.map_hi)) {
+                v->info.map_hi = v->lo;
+                v->info.map_lo = v->lo - w;
+            }
+        }
         if (d->type == BW_I16 && (rc = build_lut(v)) < 0)
             return rc;
         break;

@@ -32,6 +32,14 @@ struct vol_opts {
     double range[2];
 };
 
+/* Parses the value of one raw-input option into *o (prep's command line):
+ * opt is "dims" (X,Y,Z, whole numbers in 1..2^31), "type" (u8, u16, i16, f32
+ * or an alias of bw_type_parse), "endian" (little, big), "spacing" (A,B,C,
+ * each > 0; sets have_spacing) or "range" (LO,HI finite with LO < HI; sets
+ * have_range).  0, or -BW_EARG with a message naming --opt and the value
+ * (*o may then be partly written). */
+int vol_opts_set(struct vol_opts *o, const char *opt, const char *value);
+
 struct vol_info {
     int64_t dims[3];
     double spacing[3];        /* 1,1,1 when the input has none */

@@ -8,6 +8,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/stat.h>
 
 static void append(char *buf, size_t n, size_t *pos, const char *fmt, ...)
     __attribute__((format(printf, 4, 5)));
@@ -71,7 +72,8 @@ int bw_json_read(const char *path, cJSON **out, int *open_errno)
 {
     FILE *f = NULL;
     char *text = NULL;
-    size_t len = 0;
+    size_t len = 0, cap = 4096;
+    struct stat st;
     int rc = 0;
     *out = NULL;
     *open_errno = 0;
@@ -80,15 +82,25 @@ int bw_json_read(const char *path, cJSON **out, int *open_errno)
         *open_errno = errno;
         return -BW_EIO;
     }
-    text = malloc(MAX_JSON_BYTES + 1);
-    if (!text) {
-        rc = bw_error(BW_ENOMEM, "%s: out of memory reading the file", path);
-        goto out;
-    }
-    len = fread(text, 1, MAX_JSON_BYTES + 1, f);
-    if (ferror(f)) {
-        rc = bw_error(BW_EIO, "%s: read failed: %s", path, strerror(errno));
-        goto out;
+    /* A buffer the file's size (and grown while it proves longer, up to
+     * one byte past the limit), not the limit's 16 MiB for every file. */
+    if (fstat(fileno(f), &st) == 0 && S_ISREG(st.st_mode) && st.st_size < MAX_JSON_BYTES)
+        cap = (size_t)st.st_size + 1;
+    for (;;) {
+        char *t = realloc(text, cap + 1);
+        if (!t) {
+            rc = bw_error(BW_ENOMEM, "%s: out of memory reading the file", path);
+            goto out;
+        }
+        text = t;
+        len += fread(text + len, 1, cap - len, f);
+        if (ferror(f)) {
+            rc = bw_error(BW_EIO, "%s: read failed: %s", path, strerror(errno));
+            goto out;
+        }
+        if (len < cap || cap == MAX_JSON_BYTES + 1)
+            break;
+        cap = cap > (MAX_JSON_BYTES + 1) / 2 ? MAX_JSON_BYTES + 1 : 2 * cap;
     }
     if (len > MAX_JSON_BYTES) {
         rc = bw_error(BW_EFORMAT, "%s: file is larger than %d bytes", path,

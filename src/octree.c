@@ -57,6 +57,12 @@ int oct_layout_init(struct oct_layout *o, const int64_t dims[3],
         o->level[l] = tmp[n - 1 - l];
         struct oct_level *lv = &o->level[l];
         lv->first = first;
+        /* Each factor is <= 2^31: test before multiplying. */
+        if (lv->nbricks[0] * lv->nbricks[1] > OCT_MAX_BRICKS / lv->nbricks[2] ||
+            lv->nbricks[0] * lv->nbricks[1] * lv->nbricks[2] > OCT_MAX_BRICKS - first)
+            return bw_error(BW_ERANGE, "dims %lldx%lldx%lld in bricks of %d need "
+                            "more than 2^40 bricks", (long long)dims[0],
+                            (long long)dims[1], (long long)dims[2], brick);
         lv->count = lv->nbricks[0] * lv->nbricks[1] * lv->nbricks[2];
         first += lv->count;
     }

@@ -34,6 +34,9 @@
 #include <stdint.h>
 
 #define OCT_MAX_LEVELS 32
+/* The most bricks an octree may have (all levels), so that brick counts
+ * and ids, and byte sizes of per-brick tables, fit 64 bits. */
+#define OCT_MAX_BRICKS ((int64_t)1 << 40)
 
 struct oct_level {
     int64_t dims[3];    /* voxels along x, y, z */
@@ -53,8 +56,9 @@ struct oct_layout {
 };
 
 /* Fills *o for a volume of dims voxels.  Returns 0, or -BW_EARG when a dim is
- * < 1 or > 2^31, a spacing is not finite and > 0, or brick < 2 (message
- * recorded). */
+ * < 1 or > 2^31, a spacing is not finite and > 0, or brick < 2, or
+ * -BW_ERANGE when the octree would have more than OCT_MAX_BRICKS bricks
+ * (message recorded). */
 int oct_layout_init(struct oct_layout *o, const int64_t dims[3],
                     const double spacing[3], int brick);
 

@@ -262,7 +262,7 @@ static int check_shard_header(const struct store *s, const unsigned char *h,
                         path, (unsigned long long)want, (unsigned long long)actual_size);
     for (int64_t id = 0; id < s->lay.nbricks; id++) {
         const struct store_brick *b = &s->bricks[id];
-        if (b->shard == shard && b->offset + b->size > actual_size)
+        if (b->shard == shard && (b->offset > actual_size || b->size > actual_size - b->offset))
             return bw_error(BW_EFORMAT, "%s: brick %lld at offset %llu size %llu lies past the end (%llu)",
                             path, (long long)id, (unsigned long long)b->offset,
                             (unsigned long long)b->size, (unsigned long long)actual_size);
@@ -335,11 +335,12 @@ static int parse_index(struct store *s, const unsigned char *buf, size_t len,
                         m->nreplicated, s->lay.nlevels);
     m->nshards = (int)nshards;
     s->nshards = (int)nshards;
-    uint64_t need = INDEX_HEADER + (uint64_t)nlevels * LEVEL_ENTRY +
-                    nbricks * BRICK_ENTRY + json_bytes;
-    if (need != len)
-        return bw_error(BW_EFORMAT, "%s: field 'json bytes': tables and JSON need %llu bytes, file has %zu",
-                        path, (unsigned long long)need, len);
+    /* nlevels <= 32 and nbricks <= OCT_MAX_BRICKS (the layout says so), so
+     * the tables' size cannot wrap; json_bytes is compared, not added. */
+    uint64_t tables = INDEX_HEADER + (uint64_t)nlevels * LEVEL_ENTRY + nbricks * BRICK_ENTRY;
+    if (tables > len || json_bytes != len - tables)
+        return bw_error(BW_EFORMAT, "%s: field 'json bytes': tables need %llu bytes and JSON %llu, file has %zu",
+                        path, (unsigned long long)tables, (unsigned long long)json_bytes, len);
 
     const unsigned char *p = buf + INDEX_HEADER;
     for (int l = 0; l < s->lay.nlevels; l++, p += LEVEL_ENTRY) {

@@ -1,0 +1,100 @@
+/* fuzz_common.c - scratch files and checks for the fuzz harnesses; see
+ * fuzz_common.h. */
+#define _POSIX_C_SOURCE 200809L
+#include "fuzz_common.h"
+
+#include "bw.h"
+
+#include <errno.h>
+#include <fcntl.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/stat.h>
+#include <unistd.h>
+
+#define MAX_NAMES 32
+
+static char dir[256];
+static char path[512];
+/* Everything created in the scratch directory, for the cleanup at exit. */
+static char *names[MAX_NAMES];
+static int is_dir[MAX_NAMES];
+static int nnames;
+
+void fuzz_fail(const char *file, int line, const char *msg)
+{
+    fprintf(stderr, "%s:%d: FUZZ CHECK FAILED: %s (last error: %s)\n", file,
+            line, msg, bw_errmsg());
+    abort();
+}
+
+static void cleanup(void)
+{
+    for (int i = nnames - 1; i >= 0; i--) {
+        snprintf(path, sizeof path, "%s/%s", dir, names[i]);
+        if (is_dir[i])
+            rmdir(path);
+        else
+            unlink(path);
+        free(names[i]);
+    }
+    rmdir(dir);
+}
+
+static void remember(const char *name, int folder)
+{
+    for (int i = 0; i < nnames; i++)
+        if (strcmp(names[i], name) == 0)
+            return;
+    FUZZ_CHECK(nnames < MAX_NAMES, "too many scratch names");
+    names[nnames] = strdup(name);
+    FUZZ_CHECK(names[nnames] != NULL, "out of memory");
+    is_dir[nnames++] = folder;
+}
+
+const char *fuzz_path(const char *name)
+{
+    const char *slash = strchr(name, '/');
+    if (dir[0] == '\0') {
+        struct stat st;
+        const char *base = stat("/dev/shm", &st) == 0 && S_ISDIR(st.st_mode)
+                           ? "/dev/shm" : "/tmp";
+        snprintf(dir, sizeof dir, "%s/bwfuzz.%ld", base, (long)getpid());
+        FUZZ_CHECK(mkdir(dir, 0700) == 0 || errno == EEXIST,
+                   "cannot create the scratch directory");
+        atexit(cleanup);
+    }
+    if (slash) {
+        char sub[256];
+        snprintf(sub, sizeof sub, "%.*s", (int)(slash - name), name);
+        snprintf(path, sizeof path, "%s/%s", dir, sub);
+        FUZZ_CHECK(mkdir(path, 0700) == 0 || errno == EEXIST,
+                   "cannot create a scratch folder");
+        remember(sub, 1);
+    }
+    snprintf(path, sizeof path, "%s/%s", dir, name);
+    return path;
+}
+
+const char *fuzz_write(const char *name, const void *data, size_t n)
+{
+    const char *p = fuzz_path(name);
+    const char *b = data;
+    int fd = open(p, O_WRONLY | O_CREAT | O_TRUNC, 0600);
+    FUZZ_CHECK(fd >= 0, "cannot create a scratch file");
+    remember(name, 0);
+    while (n > 0) {
+        ssize_t w = write(fd, b, n);
+        FUZZ_CHECK(w > 0, "cannot write a scratch file");
+        b += w;
+        n -= (size_t)w;
+    }
+    FUZZ_CHECK(close(fd) == 0, "cannot close a scratch file");
+    return p;
+}
+
+void fuzz_remove(const char *name)
+{
+    unlink(fuzz_path(name));
+}

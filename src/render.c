@@ -19,6 +19,8 @@ struct renderer {
     int64_t *miss, miss_cap;   /* bricks of the tile not on the device */
     int have_tf;
     struct render_clip clip;
+    int (*stop)(void *ctx);
+    void *stop_ctx;
 };
 
 static int ensure_miss_cap(struct renderer *r, int64_t n)
@@ -99,6 +101,12 @@ void renderer_destroy(struct renderer *r)
 }
 
 const char *renderer_device(const struct renderer *r) { return bwcl_device_name(r->cl); }
+
+void renderer_set_abort(struct renderer *r, int (*stop)(void *ctx), void *ctx)
+{
+    r->stop = stop;
+    r->stop_ctx = ctx;
+}
 
 int renderer_set_sampling(struct renderer *r, double sampling)
 {
@@ -234,6 +242,31 @@ static void set_brick_params(bw_brick_params *p, const struct renderer *r, int64
     }
 }
 
+/* A damaged brick id drawn from its ancestor anc: anc's voxels, origin and
+ * lattice over id's box.  id's box lies inside anc's data (data boxes and
+ * LOD regions nest), so u_lo is recomputed for anc's grid against that box
+ * as set_brick_params() does; a sample may then fall anywhere in anc. */
+static void set_stand_in_params(bw_brick_params *p, const struct renderer *r, int64_t id,
+                                int64_t anc, int lod)
+{
+    const struct oct_layout *lay = store_layout(r->s);
+    int l;
+    int64_t g[3], v0[3], n[3];
+    double lo[3], hi[3], w[3], vlo[3], vhi[3];
+    set_brick_params(p, r, anc, lod);
+    brick_box(r, id, lod, lo, hi);
+    oct_brick_coords(lay, anc, &l, g);
+    oct_brick_voxels(lay, l, g, v0, n);
+    oct_level_voxel_size(lay, l, w);
+    oct_volume_box(lay, vlo, vhi);
+    for (int a = 0; a < 3; a++) {
+        double u = (lo[a] - ((double)v0[a] + 0.5) * w[a]) / w[a];
+        p->owner_lo[a] = (float)lo[a];
+        p->owner_hi[a] = (float)hi[a];
+        p->u_lo[a] = lod && lo[a] > vlo[a] && u < 0 ? (float)fmax(u, -0.5) : 0.0f;
+    }
+}
+
 /* Draws the bricks of r->list (front to back, each with a non-empty
  * rectangle on the tile) into out. */
 static int draw_list(struct renderer *r, const struct view *v, int lod, int64_t x0, int64_t y0,
@@ -264,6 +297,11 @@ static int draw_list(struct renderer *r, const struct view *v, int lod, int64_t 
         int64_t id = r->list.ids[i];
         int i0, j0, i1, j1;
         double lo[3], hi[3];
+        if (r->stop && r->stop(r->stop_ctx)) {
+            if ((rc = bwcl_finish(r->cl)) < 0)
+                return rc;
+            return RENDER_ABORTED;
+        }
         brick_box(r, id, lod, lo, hi);
         cull_box_rect(v, lo, hi, (double)x0, (double)y0, w, h, &i0, &j0, &i1, &j1);
         set_brick_params(&p, r, id, lod);
@@ -273,17 +311,32 @@ static int draw_list(struct renderer *r, const struct view *v, int lod, int64_t 
         p.rect_w = (i1 + step - 1) / step - p.rect_x0;
         p.rect_h = (j1 + step - 1) / step - p.rect_y0;
         const struct devbrick *db;
-        if (devcache_contains(r->dc, id)) {
-            rc = devcache_get(r->dc, id, p.dims, NULL, &db);
-        } else {
+        /* data: the brick whose voxels are drawn -- id, or for a damaged id
+         * (the source's stand_in(), which reported it) its nearest intact
+         * ancestor over id's box; none: id's region stays empty */
+        int64_t data = id;
+        const void *payload = NULL;
+        if (!devcache_contains(r->dc, id)) {
             double f0 = bw_now();
-            const void *payload = r->src.acquire(r->src.ctx, id);
+            rc = 0;
+            if (!(payload = r->src.acquire(r->src.ctx, id))) {
+                rc = r->src.stand_in ? r->src.stand_in(r->src.ctx, id, &data) : -BW_EIO;
+                if (rc == 0 && data >= 0) {
+                    set_stand_in_params(&p, r, id, data, lod);
+                    if (!devcache_contains(r->dc, data) &&
+                        !(payload = r->src.acquire(r->src.ctx, data)))
+                        rc = -BW_EIO;
+                }
+            }
             fetch += bw_now() - f0;
-            if (!payload)
-                return -BW_EIO;
-            rc = devcache_get(r->dc, id, p.dims, payload, &db);
-            r->src.release(r->src.ctx, id);
+            if (rc < 0)
+                return rc;
+            if (data < 0)
+                continue;
         }
+        rc = devcache_get(r->dc, data, p.dims, payload, &db);
+        if (payload)
+            r->src.release(r->src.ctx, data);
         if (rc < 0)
             return rc;
         if ((rc = bwcl_draw(r->cl, db, &p)) < 0)

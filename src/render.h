@@ -28,6 +28,12 @@ struct brick_source {
     void (*prefetch)(void *ctx, const int64_t *ids, int64_t n);
     /* Optional: called between brick launches (to serve remote requests). */
     void (*poll)(void *ctx);
+    /* Optional: after acquire(id) returned NULL, what to draw in id's place.
+     * 0 when id's payload is damaged (failed its CRC; the source reports
+     * it): *anc = its nearest intact ancestor, or -1 when it has none (id's
+     * region is drawn empty).  A negative BW_E* code when acquire failed for
+     * another reason (the tile fails).  Without it every failure fails. */
+    int (*stand_in)(void *ctx, int64_t id, int64_t *anc);
 };
 
 struct render_opts {
@@ -64,6 +70,12 @@ void renderer_destroy(struct renderer *r);
 const char *renderer_device(const struct renderer *r);
 /* Sets the TF (in input units) for the next tiles. */
 int renderer_set_tf(struct renderer *r, const struct tf *tf);
+/* stop(ctx) is asked before each brick is submitted; when it returns
+ * non-zero the tile stops there: renderer_tile and renderer_tile_pass wait
+ * for the launches already queued and return RENDER_ABORTED, the image
+ * left partial.  NULL: never stop. */
+#define RENDER_ABORTED 1
+void renderer_set_abort(struct renderer *r, int (*stop)(void *ctx), void *ctx);
 /* Samples per voxel (> 0, finite) for the next tiles; -BW_EARG otherwise. */
 int renderer_set_sampling(struct renderer *r, double sampling);
 /* Clipping for the next tiles (NULL: none). */

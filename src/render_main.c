@@ -5,16 +5,23 @@
  *   mpirun -np N brickwall-render --store S --wall W --camera C --tf T --out DIR
  *
  * main(): init MPI, parse, open (store, scene, device) with a collective
- * go/no-go, then for each frame render the tiles this rank owns, write them,
- * gather the mosaic and the stats rows, report.
+ * go/no-go, then either the batch frames (each: the level-of-detail cut of
+ * its view, its passes on the tiles this rank owns, the tiles written, the
+ * mosaic and the stats rows gathered) or, with --control, the live session
+ * (steer_session): passes are drawn until a command arrives, which every
+ * rank receives and applies before drawing again from pass 0.
  */
 #define _POSIX_C_SOURCE 200809L
 #include "args.h"
+#include "control.h"
 #include "dist.h"
 #include "fetch.h"
 #include "image.h"
+#include "path.h"
 #include "render.h"
 #include "scene.h"
+#include "stats.h"
+#include "steer.h"
 #include "store.h"
 
 #include <errno.h>
@@ -29,9 +36,10 @@
 struct args {
     const char *store, *wall, *camera, *tf, *out, *stats, *shard_dir, *log_dir;
     int frames, max_frames, level, png16, exr, mosaic, bezels, tf_rescale, device, quiet;
-    double sampling, ert, lod_error;
-    int progressive;
+    double sampling, ert, lod_error, frame_budget_ms;
+    int progressive, motion_scale;
     struct render_clip clip;
+    const char *control, *path;
     size_t device_mem, ram_mem;
     enum bwcl_bricks bricks;
     float bg[3];
@@ -58,6 +66,12 @@ static void usage(FILE *f)
         "  --level L            draw exactly octree level L, 0 = root (instead of --lod-error)\n"
         "  --progressive        also write every refinement pass as\n"
         "                       DIR/tile_c{col}_r{row}_{frame:05d}_p{pass}.png\n"
+        "  --control SPEC       live steering: JSON command lines on 'stdin' or\n"
+        "                       'tcp:[ADDR:]PORT' (127.0.0.1 unless ADDR), one answer each\n"
+        "  --motion-scale S     after a camera command draw pass 0 at 1/S of the pixel\n"
+        "                       density: 1, 2 or 4 (default 2)\n"
+        "  --frame-budget MS    stop refining at the last pass predicted to fit in MS\n"
+        "  --path FILE.json     camera keyframes for the --frames of a movie\n"
         "  --clip-box X0,Y0,Z0,X1,Y1,Z1  draw only inside this box (world units)\n"
         "  --clip-plane NX,NY,NZ,D       draw only where NX*x+NY*y+NZ*z+D >= 0 (up to 6)\n"
         "  --sampling F         samples per voxel of the level drawn (default 1)\n"
@@ -87,7 +101,7 @@ static int parse_args(int argc, char **argv, struct args *a)
     enum { O_STORE = 256, O_WALL, O_CAMERA, O_TF, O_OUT, O_FRAMES, O_LEVEL, O_SAMPLING,
            O_ERT, O_MAXF, O_DEVICE, O_DBRICKS, O_DMEM, O_RMEM, O_SHARDDIR, O_PNG16, O_EXR,
            O_MOSAIC, O_BEZELS, O_BG, O_STATS, O_LOGDIR, O_RESCALE, O_NOSKIP, O_QUIET,
-           O_LOD, O_PROG, O_CLIPBOX, O_CLIPPLANE };
+           O_LOD, O_PROG, O_CLIPBOX, O_CLIPPLANE, O_CONTROL, O_MOTION, O_FBUDGET, O_PATH };
     static const struct option opts[] = {
         {"store", 1, 0, O_STORE}, {"wall", 1, 0, O_WALL}, {"camera", 1, 0, O_CAMERA},
         {"tf", 1, 0, O_TF}, {"out", 1, 0, O_OUT}, {"frames", 1, 0, O_FRAMES}, {"max-frames", 1, 0, O_MAXF},
@@ -100,6 +114,8 @@ static int parse_args(int argc, char **argv, struct args *a)
         {"tf-rescale", 0, 0, O_RESCALE}, {"no-empty-skip", 0, 0, O_NOSKIP},
         {"quiet", 0, 0, O_QUIET}, {"lod-error", 1, 0, O_LOD}, {"progressive", 0, 0, O_PROG},
         {"clip-box", 1, 0, O_CLIPBOX}, {"clip-plane", 1, 0, O_CLIPPLANE},
+        {"control", 1, 0, O_CONTROL}, {"motion-scale", 1, 0, O_MOTION},
+        {"frame-budget", 1, 0, O_FBUDGET}, {"path", 1, 0, O_PATH},
         {"help", 0, 0, 'h'}, {0, 0, 0, 0}};
     memset(a, 0, sizeof *a);
     a->wall = "desktop";
@@ -109,6 +125,7 @@ static int parse_args(int argc, char **argv, struct args *a)
     a->level = -1;
     a->sampling = 1;
     a->lod_error = 1;
+    a->motion_scale = 2;
     a->ert = -1;   /* chosen from the outputs below */
     a->device = -1;
     a->device_mem = (size_t)512 << 20;
@@ -193,6 +210,22 @@ static int parse_args(int argc, char **argv, struct args *a)
                 return bw_error(BW_EARG, "--lod-error: bad value '%s' (0..1000 pixels)", optarg);
             break;
         case O_PROG: a->progressive = 1; break;
+        case O_CONTROL:
+            if (strcmp(optarg, "stdin") && strncmp(optarg, "tcp:", 4))
+                return bw_error(BW_EARG, "--control: bad value '%s' (stdin or tcp:[ADDR:]PORT)",
+                                optarg);
+            a->control = optarg;
+            break;
+        case O_MOTION:
+            if (strcmp(optarg, "1") && strcmp(optarg, "2") && strcmp(optarg, "4"))
+                return bw_error(BW_EARG, "--motion-scale: bad value '%s' (1, 2 or 4)", optarg);
+            a->motion_scale = atoi(optarg);
+            break;
+        case O_FBUDGET:
+            if (args_double(optarg, 1, 1e7, &a->frame_budget_ms) < 0)
+                return bw_error(BW_EARG, "--frame-budget: bad value '%s' (1..1e7 ms)", optarg);
+            break;
+        case O_PATH: a->path = optarg; break;
         case O_CLIPBOX: {
             double b[6];
             if (args_doubles(optarg, 6, b) < 0 || !(b[0] < b[3] && b[1] < b[4] && b[2] < b[5]))
@@ -296,10 +329,15 @@ struct job {
     struct dist_mem *mem;
     struct renderer *r;
     struct image **tiles;    /* per tile index; only this rank's are allocated */
+    struct image *coarse;    /* the pass drawn at 1/motion_scale density */
+    uint8_t **shown;         /* per own tile: 8-bit RGBA of the last whole pass */
     uint8_t *mosaic;         /* rank 0: 8-bit RGBA of the whole wall */
     int mosaic_w, mosaic_h;
-    char *rows;              /* stats CSV rows of this rank */
+    FILE *stats;             /* rank 0: the --stats file, a row per rank and pass */
+    char *rows;              /* this rank's rows not yet gathered */
     size_t rows_len;
+    struct stats_row last;   /* this rank's last row (for {"stats":true}) */
+    double anon_peak;        /* highest RssAnon sampled in the pass */
     /* level of detail (--level not given) */
     int lod;
     struct lod_history hist;
@@ -307,6 +345,18 @@ struct job {
     struct lod_tiles lt;
     double (*tile_rect)[4];
     int *tile_owner;
+    struct cam_path *path;
+    /* live session */
+    struct steer st;
+    struct control_chan *chan;
+    struct path_recorder *rec;
+    double t_start;
+    uint32_t notified;       /* rank 0: the last notice sent; others: received */
+    uint32_t applied;        /* commands applied (same on every rank) */
+    int eof;                 /* rank 0: the control input ended */
+    char **queue;            /* rank 0: lines read, not yet handed out */
+    size_t *queue_len;
+    int nqueue, cap_queue;
 };
 
 static int open_job(struct job *j)
@@ -326,11 +376,19 @@ static int open_job(struct job *j)
     }
     if ((rc = scene_load(&j->sc, a->wall, a->camera, a->tf, a->frames)) < 0)
         return rc;
+    if (a->path && (rc = path_load(a->path, &j->path)) < 0)
+        return rc;
     double lo, hi;
     store_value_range(j->s, &lo, &hi);
     scene_fit_tf(&j->sc, lo, hi, a->tf_rescale);
     if ((rc = scene_mkdir_p(a->out)) < 0)
         return rc;
+    if (a->stats && j->rank == 0) {
+        if (!(j->stats = fopen(a->stats, "w")))
+            return bw_error(BW_EIO, "--stats: %s: cannot create: %s", a->stats, strerror(errno));
+        if ((rc = stats_header(j->stats)) < 0 || fflush(j->stats) != 0)
+            return bw_error(BW_EIO, "--stats: %s: write failed", a->stats);
+    }
     return 0;
 }
 
@@ -379,12 +437,12 @@ static int setup_render(struct job *j)
     return renderer_set_tf(j->r, &j->sc.tf);
 }
 
-/* The cut of view v for this frame (lod.h), the same on every rank. */
-static int build_cut(struct job *j, const struct view *v)
+/* The cut of view v (lod.h), the same on every rank. */
+static int build_cut(struct job *j, const struct view *v, double lod_error)
 {
     const struct args *a = &j->a;
     struct lod_params lp = {0};
-    lp.error_px = a->lod_error;
+    lp.error_px = lod_error;
     lp.hysteresis = 0.1;
     lp.max_level = -1;
     lp.budget_bytes = a->ram_mem < a->device_mem ? a->ram_mem : a->device_mem;
@@ -399,6 +457,16 @@ static int build_cut(struct job *j, const struct view *v)
     return lod_cut_build(j->s, v, &lp, &j->hist, &j->cut);
 }
 
+/* Bricks the cut draws in pass p (all tiles): the frame budget's measure
+ * of a pass's cost. */
+static int64_t pass_bricks(const struct lod_cut *c, int p)
+{
+    int64_t n = 0;
+    for (int64_t i = 0; i < c->n; i++)
+        n += lod_in_pass(c, i, p);
+    return n;
+}
+
 static int append_row(struct job *j, const char *row)
 {
     size_t n = strlen(row);
@@ -411,49 +479,113 @@ static int append_row(struct job *j, const char *row)
     return 0;
 }
 
-/* Renders one pass of frame `frame` on this rank's tiles (pass < 0: the
- * fixed --level), writes them -- the pass files with --progressive, the
- * frame's own names for the final pass -- and appends the stats row. */
-static int render_pass(struct job *j, int frame, const struct view *v, int pass, int final)
+/* Gathers the rows of every rank written since the last flush and appends
+ * them to the --stats file (rank 0), flushed: a killed run keeps them. */
+static int flush_stats(struct job *j)
+{
+    if (!j->a.stats)
+        return 0;
+    char *all = NULL;
+    int rc = j->size > 1 ? dist_gather_text(j->rows ? j->rows : "", &all) : 0;
+    if (rc == 0 && j->rank == 0) {
+        const char *txt = j->size > 1 ? all : (j->rows ? j->rows : "");
+        if (fputs(txt, j->stats) < 0 || fflush(j->stats) != 0)
+            rc = bw_error(BW_EIO, "--stats: %s: write failed", j->a.stats);
+    }
+    free(all);
+    j->rows_len = 0;
+    if (j->rows)
+        j->rows[0] = '\0';
+    return rc;
+}
+
+/* Writes tile image im as the files of pass `pass` of frame `frame`: the
+ * pass file with --progressive, the frame's own names when final. */
+static int write_tile(struct job *j, const struct image *im, int col, int row, int frame,
+                      int pass, int final)
+{
+    const struct args *a = &j->a;
+    char path[4096];
+    int rc;
+    if (a->progressive && pass >= 0) {
+        snprintf(path, sizeof path, "%s/tile_c%d_r%d_%05d_p%d.png", a->out, col, row, frame,
+                 pass);
+        if ((rc = image_write_png(im, path, a->png16 ? 16 : 8, a->bg)) < 0)
+            return rc;
+    }
+    if (final) {
+        scene_tile_path(path, sizeof path, a->out, col, row, frame, "png");
+        if ((rc = image_write_png(im, path, a->png16 ? 16 : 8, a->bg)) < 0)
+            return rc;
+        if (a->exr) {
+            scene_tile_path(path, sizeof path, a->out, col, row, frame, "exr");
+            if ((rc = image_write_exr(im, path)) < 0)
+                return rc;
+        }
+    }
+    return 0;
+}
+
+/* Copies the coarse pass (1/step density) into the full tile, each coarse
+ * pixel covering step x step pixels. */
+static void upsample(const struct image *c, int step, struct image *out)
+{
+    for (int y = 0; y < out->h; y++)
+        for (int x = 0; x < out->w; x++)
+            memcpy(out->rgba + 4 * ((size_t)y * (size_t)out->w + (size_t)x),
+                   c->rgba + 4 * ((size_t)(y / step) * (size_t)c->w + (size_t)(x / step)),
+                   4 * sizeof(float));
+}
+
+/*
+ * Renders one pass of frame `frame` on this rank's tiles (pass < 0: the
+ * fixed --level; step > 1: at 1/step density) into j->tiles and appends
+ * the stats row.  Writes the files unless `defer` (the live session writes
+ * once every rank has finished the pass).  Returns 0, RENDER_ABORTED, or a
+ * negative error.
+ */
+static int render_pass(struct job *j, int frame, const struct view *v, int pass, int step,
+                       int final, int defer)
 {
     const struct args *a = &j->a;
     const struct wall *w = &j->sc.wall;
     double t0 = bw_now(), write_s = 0, last_note = 0;
     struct render_stats st = {0};
     struct fetch_stats f0, f1;
-    int rc;
+    int rc, aborted = 0;
     fetcher_get_stats(j->fetch, &f0);
+    j->anon_peak = 0;
     int ntiles = w->cols * w->rows;
-    for (int t = 0; t < ntiles; t++) {
+    for (int t = 0; t < ntiles && !aborted; t++) {
         if (dist_tile_owner(t, j->size) != j->rank)
             continue;
         int col = t % w->cols, row = t / w->cols;
         int64_t x0, y0;
         wall_tile_origin(w, col, row, &x0, &y0);
         struct image *im = j->tiles[t];
-        rc = pass < 0 ? renderer_tile(j->r, v, x0, y0, im, &st)
-                      : renderer_tile_pass(j->r, v, &j->cut, pass, x0, y0, im->w, im->h, 1, im,
-                                           &st);
+        if (pass < 0) {
+            rc = renderer_tile(j->r, v, x0, y0, im, &st);
+        } else if (step > 1) {
+            j->coarse->w = (im->w + step - 1) / step;
+            j->coarse->h = (im->h + step - 1) / step;
+            rc = renderer_tile_pass(j->r, v, &j->cut, pass, x0, y0, im->w, im->h, step,
+                                    j->coarse, &st);
+            if (rc == 0)
+                upsample(j->coarse, step, im);
+        } else {
+            rc = renderer_tile_pass(j->r, v, &j->cut, pass, x0, y0, im->w, im->h, 1, im, &st);
+        }
         if (rc < 0)
             return rc;
+        if (rc == RENDER_ABORTED) {
+            aborted = 1;
+            break;
+        }
+        double anon = anon_rss_mib();
+        j->anon_peak = anon > j->anon_peak ? anon : j->anon_peak;
         double tw = bw_now();
-        char path[4096];
-        if (a->progressive && pass >= 0) {
-            snprintf(path, sizeof path, "%s/tile_c%d_r%d_%05d_p%d.png", a->out, col, row, frame,
-                     pass);
-            if ((rc = image_write_png(im, path, a->png16 ? 16 : 8, a->bg)) < 0)
-                return rc;
-        }
-        if (final) {
-            scene_tile_path(path, sizeof path, a->out, col, row, frame, "png");
-            if ((rc = image_write_png(im, path, a->png16 ? 16 : 8, a->bg)) < 0)
-                return rc;
-            if (a->exr) {
-                scene_tile_path(path, sizeof path, a->out, col, row, frame, "exr");
-                if ((rc = image_write_exr(im, path)) < 0)
-                    return rc;
-            }
-        }
+        if (!defer && (rc = write_tile(j, im, col, row, frame, pass, final)) < 0)
+            return rc;
         write_s += bw_now() - tw;
         /* a progress line for long frames (rank 0's tiles stand for all) */
         double el = bw_now() - t0;
@@ -466,57 +598,123 @@ static int render_pass(struct job *j, int frame, const struct view *v, int pass,
     double frame_s = bw_now() - t0;
     fetcher_get_stats(j->fetch, &f1);
     int first = pass <= 0 || !a->progressive;
-    char line[1024];
-    snprintf(line, sizeof line,
-             "%d,%d,%d,%lld,%lld,%lld,%lld,%lld,%llu,%llu,%llu,%llu,%.6f,%llu,%llu,%.6f,"
-             "%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%.1f,%.1f,%lld,%lld\n",
-             frame, j->rank, pass < 0 ? a->level : pass, (long long)st.tiles,
-             (long long)st.bricks_visible,
-             (long long)st.bricks_drawn, (long long)st.dev_hits, (long long)st.dev_misses,
-             (unsigned long long)(f1.ram_hits - f0.ram_hits),
-             (unsigned long long)(f1.ram_misses - f0.ram_misses),
-             (unsigned long long)(f1.remote_gets - f0.remote_gets),
-             (unsigned long long)(f1.remote_bytes - f0.remote_bytes), f1.remote_s - f0.remote_s,
-             (unsigned long long)(f1.local_reads - f0.local_reads),
-             (unsigned long long)(f1.local_bytes - f0.local_bytes), f1.local_s - f0.local_s,
-             st.cull_s, st.fetch_s, st.upload_s, st.kernel_s, st.readback_s, write_s, frame_s,
-             peak_rss_mib(), anon_rss_mib(), (long long)(j->lod ? j->cut.coarsened : 0),
-             (long long)(j->lod && first ? j->cut.changes : 0));
-    if ((rc = append_row(j, line)) < 0)
+    struct stats_row r = {0};
+    r.frame = frame;
+    r.rank = j->rank;
+    r.pass = pass < 0 ? a->level : pass;
+    r.tiles = st.tiles;
+    r.bricks_visible = st.bricks_visible;
+    r.bricks_drawn = st.bricks_drawn;
+    r.dev_hits = st.dev_hits;
+    r.dev_misses = st.dev_misses;
+    r.ram_hits = (int64_t)(f1.ram_hits - f0.ram_hits);
+    r.ram_misses = (int64_t)(f1.ram_misses - f0.ram_misses);
+    r.remote_gets = (int64_t)(f1.remote_gets - f0.remote_gets);
+    r.remote_bytes = (int64_t)(f1.remote_bytes - f0.remote_bytes);
+    r.remote_s = f1.remote_s - f0.remote_s;
+    r.disk_reads = (int64_t)(f1.local_reads - f0.local_reads);
+    r.disk_bytes = (int64_t)(f1.local_bytes - f0.local_bytes);
+    r.disk_s = f1.local_s - f0.local_s;
+    r.cull_s = st.cull_s;
+    r.fetch_s = st.fetch_s;
+    r.upload_s = st.upload_s;
+    r.kernel_s = st.kernel_s;
+    r.readback_s = st.readback_s;
+    r.write_s = write_s;
+    r.frame_s = frame_s;
+    r.peak_rss_mib = peak_rss_mib();
+    r.anon_rss_mib = anon_rss_mib();
+    r.lod_coarsened = j->lod ? j->cut.coarsened : 0;
+    r.level_changes = j->lod && first ? j->cut.changes : 0;
+    r.levels = pass < 0 ? a->level : pass;
+    r.bricks_fetched = r.ram_hits + r.ram_misses;
+    r.anon_rss_peak_mib = j->anon_peak > r.anon_rss_mib ? j->anon_peak : r.anon_rss_mib;
+    char line[STATS_LINE_MAX];
+    if ((rc = stats_format_row(&r, line, sizeof line)) < 0)
         return rc;
-    if (final) {
-        double slowest = j->size > 1 ? dist_max_double(frame_s) : frame_s;
+    j->last = r;
+    if (a->stats && (rc = append_row(j, line)) < 0)
+        return rc;
+    if (final && !defer) {
+        double slowest = frame_s;
+        if (j->size > 1 && (rc = dist_max(frame_s, &slowest)) < 0)
+            return rc;
         if (j->rank == 0 && !a->quiet)
             printf("frame %d: %.3f s (slowest rank), rank 0: %lld tiles, %lld bricks drawn, "
-                   "%llu remote, %llu local reads\n", frame, slowest, (long long)st.tiles,
-                   (long long)st.bricks_drawn,
-                   (unsigned long long)(f1.remote_gets - f0.remote_gets),
-                   (unsigned long long)(f1.local_reads - f0.local_reads));
+                   "%lld remote, %lld local reads\n", frame, slowest, (long long)st.tiles,
+                   (long long)st.bricks_drawn, (long long)r.remote_gets,
+                   (long long)r.disk_reads);
     }
+    return aborted ? RENDER_ABORTED : 0;
+}
+
+/* The frame budget: 1 when pass p+1, predicted from pass p's time on the
+ * slowest rank scaled by the bricks it draws, would end the frame after
+ * --frame-budget.  Collective (the same answer on every rank). */
+static int over_budget(struct job *j, int p, double pass_s, double frame_s, int *stop)
+{
+    *stop = 0;
+    if (!(j->a.frame_budget_ms > 0) || p >= j->cut.deepest)
+        return 0;
+    double slow = pass_s, el = frame_s;
+    int rc;
+    if (j->size > 1 && ((rc = dist_max(pass_s, &slow)) < 0 || (rc = dist_max(frame_s, &el)) < 0))
+        return rc;
+    int64_t a = pass_bricks(&j->cut, p), b = pass_bricks(&j->cut, p + 1);
+    double next = a > 0 ? slow * (double)b / (double)a : slow;
+    *stop = (el + next) * 1e3 > j->a.frame_budget_ms;
     return 0;
 }
 
-/* One batch frame: the fixed level, or the cut's passes (all of them with
- * --progressive, else the last only). */
-static int render_frame(struct job *j, int frame)
+/* The view of batch frame f: the --path camera at its time, or the scene's
+ * camera (an orbit turns with the frames). */
+static int frame_view(struct job *j, int f, struct view *v)
 {
     double vlo[3], vhi[3];
+    oct_volume_box(store_layout(j->s), vlo, vhi);
+    if (!j->path)
+        return scene_view(&j->sc, vlo, vhi, f, v);
+    struct camera c;
+    int rc = path_camera(j->path, path_frame_time(f, j->a.frames), &c);
+    if (rc < 0)
+        return rc;
+    return camera_view(&c, vlo, vhi, 0, 1, j->sc.wall.view_angle, wall_canvas_w(&j->sc.wall),
+                       wall_canvas_h(&j->sc.wall), v);
+}
+
+/* One batch frame: the fixed level, or the cut's passes (all of them with
+ * --progressive, else the last only, unless --frame-budget stops earlier). */
+static int render_frame(struct job *j, int frame)
+{
     struct view v;
     int rc;
-    oct_volume_box(store_layout(j->s), vlo, vhi);
-    if ((rc = scene_view(&j->sc, vlo, vhi, frame, &v)) < 0)
+    if ((rc = frame_view(j, frame, &v)) < 0)
         return rc;
     if (!j->lod)
-        return render_pass(j, frame, &v, -1, 1);
-    if ((rc = build_cut(j, &v)) < 0)
+        return render_pass(j, frame, &v, -1, 1, 1, 0);
+    if ((rc = build_cut(j, &v, j->a.lod_error)) < 0)
         return rc;
     int last = j->cut.deepest;
-    for (int p = j->a.progressive ? 0 : last; p <= last; p++) {
-        /* every rank has drawn pass p-1 before anyone publishes pass p */
-        if (j->a.progressive && j->size > 1 && p > 0 && (rc = dist_barrier()) < 0)
+    int all = j->a.progressive || j->a.frame_budget_ms > 0;
+    double t0 = bw_now();
+    for (int p = all ? 0 : last; p <= last; p++) {
+        double tp = bw_now();
+        int stop = 0;
+        if ((rc = render_pass(j, frame, &v, p, 1, p == last, 1)) < 0)
             return rc;
-        if ((rc = render_pass(j, frame, &v, p, p == last)) < 0)
+        if ((rc = over_budget(j, p, bw_now() - tp, bw_now() - t0, &stop)) < 0)
             return rc;
+        /* every rank has drawn pass p before anyone publishes it */
+        if (j->size > 1 && (j->a.progressive || stop) && (rc = dist_barrier()) < 0)
+            return rc;
+        const struct wall *w = &j->sc.wall;
+        int final = p == last || stop;
+        for (int t = 0; t < w->cols * w->rows; t++)
+            if (dist_tile_owner(t, j->size) == j->rank &&
+                (rc = write_tile(j, j->tiles[t], t % w->cols, t / w->cols, frame, p, final)) < 0)
+                return rc;
+        if (final)
+            break;
     }
     return 0;
 }
@@ -560,13 +758,432 @@ static int write_mosaic(struct job *j, int frame)
     return rc;
 }
 
+/* ---- the live session ---- */
+
+/* The renderer's stop hook: a command is waiting.  Rank 0 reads the
+ * control channel (lines queue up for the next sync; only a command that
+ * changes the picture stops the pass) and notifies the others, which check
+ * for the notice. */
+static int queue_line(struct job *j, char *line, size_t len)
+{
+    if (j->nqueue == j->cap_queue) {
+        int cap = j->cap_queue ? 2 * j->cap_queue : 16;
+        char **q = realloc(j->queue, sizeof *q * (size_t)cap);
+        size_t *ql = q ? realloc(j->queue_len, sizeof *ql * (size_t)cap) : NULL;
+        if (q)
+            j->queue = q;
+        if (!q || !ql) {
+            free(line);
+            return bw_error(BW_ENOMEM, "control: no memory for a command queue");
+        }
+        j->queue_len = ql;
+        j->cap_queue = cap;
+    }
+    j->queue[j->nqueue] = line;
+    j->queue_len[j->nqueue] = len;
+    j->nqueue++;
+    return 0;
+}
+
+/* 1 when line is a command that changes the picture (not snapshot, record,
+ * stats; a bad line changes nothing). */
+static int line_redraws(const char *line, size_t len)
+{
+    struct control_cmd c;
+    char err[8];
+    if (control_parse(line, len, &c, err, sizeof err) < 0)
+        return 0;
+    int k = c.kind;
+    control_cmd_free(&c);
+    return k != CONTROL_SNAPSHOT && k != CONTROL_RECORD && k != CONTROL_STATS;
+}
+
+/* Reads what the channel holds now (timeout_ms: how long to wait for the
+ * first line); returns 1 when a line that redraws arrived. */
+static int read_channel(struct job *j, int timeout_ms)
+{
+    int redraw = 0;
+    for (;;) {
+        char *line = NULL;
+        size_t len = 0;
+        int rc = control_poll(j->chan, timeout_ms, &line, &len);
+        timeout_ms = 0;
+        if (rc == CONTROL_LINE) {
+            redraw |= line_redraws(line, len);
+            if (queue_line(j, line, len) < 0)
+                break;
+        } else if (rc == CONTROL_OVERLONG) {
+            if (queue_line(j, NULL, len) < 0)   /* answered as an error */
+                break;
+        } else if (rc == CONTROL_EOF || rc < 0) {
+            j->eof = 1;
+            break;
+        } else {
+            break;
+        }
+    }
+    return redraw;
+}
+
+static int stop_hook(void *ctx)
+{
+    struct job *j = ctx;
+    if (j->rank == 0) {
+        if (!j->chan || j->eof)
+            return 0;
+        if (read_channel(j, 0)) {
+            j->notified++;
+            if (j->size > 1)
+                dist_notify(j->notified);
+            return 1;
+        }
+        return j->notified > j->applied;
+    }
+    uint32_t seq;
+    if (dist_notified(&seq) == 1 && seq > j->notified)
+        j->notified = seq;
+    /* a notice at or below the applied count is stale (its commands came
+     * with an earlier sync) */
+    return j->notified > j->applied;
+}
+
+/* {"stats":true}: every rank's last row, as JSON (rank 0; collective). */
+static int stats_answer(struct job *j, int frame, int pass, int pictures, char **out)
+{
+    char line[STATS_LINE_MAX], *all = NULL;
+    int rc = stats_format_row(&j->last, line, sizeof line);
+    if (rc < 0)
+        return rc;
+    if (j->size > 1 && (rc = dist_gather_text(line, &all)) < 0)
+        return rc;
+    if (j->rank != 0)
+        return 0;
+    const char *rows = j->size > 1 ? all : line;
+    size_t cap = strlen(rows) * 4 + 256;
+    char *buf = malloc(cap);
+    if (!buf) {
+        free(all);
+        return bw_error(BW_ENOMEM, "stats: no memory");
+    }
+    size_t o = (size_t)snprintf(buf, cap, "{\"frame\":%d,\"pass\":%d,\"pictures\":%d,\"ranks\":[",
+                                frame, pass, pictures);
+    const char *p = rows;
+    for (int r = 0; *p; r++) {
+        const char *e = strchr(p, '\n');
+        size_t n = e ? (size_t)(e - p) : strlen(p);
+        o += (size_t)snprintf(buf + o, cap - o, "%s{", r ? "," : "");
+        const char *f = p;
+        for (int c = 0; c < STATS_NCOLS; c++) {
+            const char *comma = memchr(f, ',', n - (size_t)(f - p));
+            size_t fl = comma ? (size_t)(comma - f) : n - (size_t)(f - p);
+            o += (size_t)snprintf(buf + o, cap - o, "%s\"%s\":%.*s", c ? "," : "",
+                                  stats_column(c)->name, (int)fl, f);
+            f = comma ? comma + 1 : f + fl;
+        }
+        o += (size_t)snprintf(buf + o, cap - o, "}");
+        p += n + (e != NULL);
+    }
+    snprintf(buf + o, cap - o, "]}\n");
+    free(all);
+    *out = buf;
+    return 0;
+}
+
+/* Writes the last whole picture of this rank's tiles as NAME_c{col}_r{row}.png. */
+static int write_snapshot(struct job *j, const char *name)
+{
+    const struct wall *w = &j->sc.wall;
+    for (int t = 0; t < w->cols * w->rows; t++) {
+        if (dist_tile_owner(t, j->size) != j->rank || !j->shown[t])
+            continue;
+        char path[4096];
+        snprintf(path, sizeof path, "%s/%s_c%d_r%d.png", j->a.out, name, t % w->cols,
+                 t / w->cols);
+        int rc = image_write_png_rgba8(j->shown[t], w->tile_w, w->tile_h, path);
+        if (rc < 0)
+            return rc;
+    }
+    return 0;
+}
+
+/* Publishing a whole pass: the 8-bit copy that snapshots write. */
+static int keep_shown(struct job *j)
+{
+    const struct wall *w = &j->sc.wall;
+    for (int t = 0; t < w->cols * w->rows; t++) {
+        if (dist_tile_owner(t, j->size) != j->rank)
+            continue;
+        if (!j->shown[t] && !(j->shown[t] = malloc((size_t)w->tile_w * (size_t)w->tile_h * 4)))
+            return bw_error(BW_ENOMEM, "no memory for a %dx%d tile", w->tile_w, w->tile_h);
+        image_to_rgba8(j->tiles[t], j->a.bg, j->shown[t]);
+    }
+    return 0;
+}
+
+/*
+ * The sync point of the live session (collective).  Rank 0 takes what the
+ * channel holds (waiting for a first line when idle), validates each line,
+ * and broadcasts the valid ones, canonical, one per line; every rank applies
+ * them in order; rank 0 answers each line.  *redraw: a command changed the
+ * picture (restart at pass 0); *moved: one moved the camera; *quit.
+ */
+static int sync_commands(struct job *j, int idle, int frame, int pass, int pictures, int *redraw,
+                         int *moved, int *quit)
+{
+    char *batch = NULL;
+    size_t blen = 0;
+    int rc = 0;
+    *redraw = *moved = 0;
+    char (*answers)[CONTROL_ANSWER_MAX] = NULL;
+    int nlines = 0;
+    if (j->rank == 0) {
+        if (!j->eof)
+            read_channel(j, idle && j->nqueue == 0 ? -1 : 0);
+        nlines = j->nqueue;
+        answers = calloc((size_t)(nlines + 1), sizeof *answers);
+        size_t cap = 64;
+        batch = malloc(cap);
+        if (!answers || !batch) {
+            rc = bw_error(BW_ENOMEM, "control: no memory");
+            nlines = 0;
+        } else {
+            /* first line: the notices sent so far, which this batch answers */
+            blen = (size_t)snprintf(batch, cap, "%u\n", (unsigned)j->notified);
+        }
+        for (int i = 0; i < nlines; i++) {
+            struct control_cmd c;
+            char err[CONTROL_ANSWER_MAX - 32], *enc = NULL;
+            size_t elen = 0;
+            if (!j->queue[i]) {
+                snprintf(err, sizeof err, "line longer than %d bytes (%zu seen)",
+                         CONTROL_MAX_LINE, j->queue_len[i]);
+                control_answer_error(err, answers[i], sizeof answers[i]);
+                continue;
+            }
+            if (control_parse(j->queue[i], j->queue_len[i], &c, err, sizeof err) < 0) {
+                control_answer_error(err, answers[i], sizeof answers[i]);
+                continue;
+            }
+            int e = control_cmd_encode(&c, &enc, &elen);
+            control_cmd_free(&c);
+            if (e < 0) {
+                control_answer_error(bw_errmsg(), answers[i], sizeof answers[i]);
+                continue;
+            }
+            char *nb = blen + elen + 2 > cap ? realloc(batch, cap = 2 * (blen + elen + 2)) : batch;
+            if (!nb) {
+                free(enc);
+                control_answer_error("no memory", answers[i], sizeof answers[i]);
+                continue;
+            }
+            batch = nb;
+            memcpy(batch + blen, enc, elen);
+            blen += elen;
+            batch[blen++] = '\n';
+            free(enc);
+            control_answer_ok(answers[i], sizeof answers[i]);
+        }
+        if (j->eof && nlines == 0 && idle) {
+            /* end of input: quit once the current picture is done */
+            static const char q[] = "{\"quit\":true}\n";
+            char *nb = realloc(batch, blen + sizeof q);
+            if (nb) {
+                batch = nb;
+                memcpy(batch + blen, q, sizeof q - 1);
+                blen += sizeof q - 1;
+            }
+        }
+    }
+    if (j->size > 1) {
+        int e = dist_bcast_bytes(&batch, &blen);
+        if (e < 0 && rc == 0)
+            rc = e;
+    }
+    /* every rank applies the batch in order */
+    size_t o = 0;
+    int k = 0;
+    if (rc == 0 && blen > 0) {
+        char *e = memchr(batch, '\n', blen);
+        j->applied = (uint32_t)strtoul(batch, NULL, 10);
+        if (j->notified < j->applied)
+            j->notified = j->applied;
+        o = e ? (size_t)(e - batch) + 1 : blen;
+    }
+    while (rc == 0 && o < blen) {
+        char *e = memchr(batch + o, '\n', blen - o);
+        size_t n = e ? (size_t)(e - (batch + o)) : blen - o;
+        struct control_cmd c;
+        char err[256];
+        if (control_cmd_decode(batch + o, n, &c, err, sizeof err) < 0) {
+            rc = bw_error(BW_EARG, "control: a broadcast command did not decode: %s", err);
+            break;
+        }
+        o += n + 1;
+        int ch = steer_apply(&j->st, &c);
+        if (ch < 0) {
+            /* refused by the state (e.g. an orbit onto the view up) */
+            if (j->rank == 0)
+                bw_log("control: %s", bw_errmsg());
+            ch = 0;
+        }
+        if (ch & STEER_TF)
+            rc = renderer_set_tf(j->r, &c.tf);
+        if (ch & STEER_SAMPLING)
+            rc = renderer_set_sampling(j->r, j->st.sampling);
+        if (ch & STEER_CLIP)
+            renderer_set_clip(j->r, &j->st.clip);
+        *redraw |= ch != 0;
+        *moved |= (ch & STEER_VIEW) != 0;
+        if (c.kind == CONTROL_QUIT)
+            *quit = 1;
+        else if (c.kind == CONTROL_SNAPSHOT)
+            rc = write_snapshot(j, c.snapshot);
+        else if (c.kind == CONTROL_RECORD && j->rank == 0) {
+            if (j->rec && (rc = path_record_close(j->rec)) < 0)
+                bw_log("control: record: %s", bw_errmsg());
+            j->rec = NULL;
+            rc = 0;
+            if (c.record && !(j->rec = path_record_open(c.record)))
+                bw_log("control: record: %s", bw_errmsg());
+            else if (j->rec)
+                rc = path_record_add(j->rec, &j->st.cam, bw_now() - j->t_start);
+        } else if (c.kind == CONTROL_STATS) {
+            char *ans = NULL;
+            rc = stats_answer(j, frame, pass, pictures, &ans);
+            if (rc == 0 && j->rank == 0) {
+                /* the stats answer replaces the ok of the k-th valid line */
+                for (int i = 0, seen = 0; i < nlines; i++)
+                    if (!strncmp(answers[i], "{\"ok\"", 5) && seen++ == k) {
+                        snprintf(answers[i], sizeof answers[i], "%s", "");
+                        if (j->queue[i]) {
+                            free(j->queue[i]);
+                            j->queue[i] = ans;   /* sent below, in its turn */
+                            j->queue_len[i] = (size_t)-1;
+                            ans = NULL;
+                        }
+                        break;
+                    }
+            }
+            free(ans);
+        }
+        control_cmd_free(&c);
+        k++;
+    }
+    if (j->rank == 0) {
+        for (int i = 0; i < nlines; i++) {
+            const char *ans = j->queue_len[i] == (size_t)-1 ? j->queue[i] : answers[i];
+            if (ans && *ans)
+                control_reply(j->chan, ans);
+            free(j->queue[i]);
+        }
+        j->nqueue = 0;
+    }
+    free(answers);
+    free(batch);
+    return rc;
+}
+
+/*
+ * The live session: frames are pictures completed; each draws pass 0 (at
+ * 1/motion_scale density after a camera move) up to the cut's deepest
+ * pass (or the frame budget's), syncing commands after every pass.  A
+ * command that changes the picture aborts the pass on every rank (stop
+ * hook) and the frame restarts at pass 0.
+ */
+static int steer_session(struct job *j)
+{
+    const struct args *a = &j->a;
+    const struct wall *w = &j->sc.wall;
+    double vlo[3], vhi[3];
+    int rc, quit = 0, frame = 0, moved = 0, idle = 0;
+    int shown_frame = -1, shown_pass = -1;   /* the last pass published */
+    oct_volume_box(store_layout(j->s), vlo, vhi);
+    if ((rc = steer_init(&j->st, &j->sc.cam, vlo, vhi, w->view_angle, wall_canvas_w(w),
+                         wall_canvas_h(w), a->sampling, a->lod_error, &a->clip)) < 0)
+        return rc;
+    if (!(j->shown = calloc((size_t)(w->cols * w->rows), sizeof *j->shown)) ||
+        (a->motion_scale > 1 && !(j->coarse = image_new(w->tile_w, w->tile_h))))
+        return bw_error(BW_ENOMEM, "no memory");
+    renderer_set_abort(j->r, stop_hook, j);
+    j->t_start = bw_now();
+    while (!quit) {
+        int redraw = 0;
+        if (idle) {
+            if ((rc = sync_commands(j, 1, shown_frame, shown_pass, frame, &redraw, &moved,
+                                    &quit)) < 0)
+                return rc;
+            if (!redraw)
+                continue;
+            idle = 0;
+        }
+        struct view v;
+        if ((rc = steer_view(&j->st, vlo, vhi, &v)) < 0 ||
+            (rc = build_cut(j, &v, j->st.lod_error)) < 0)
+            return rc;
+        int last = j->cut.deepest;
+        double t0 = bw_now();
+        for (int p = 0; p <= last && !quit; p++) {
+            double tp = bw_now();
+            int step = p == 0 && moved && last > 0 ? a->motion_scale : 1, stop = 0;
+            int ab = render_pass(j, frame, &v, p, step, p == last, 1);
+            if (ab < 0)
+                return ab;
+            /* agree on the pass: aborted anywhere means aborted everywhere */
+            int any = ab == RENDER_ABORTED;
+            if (j->size > 1 && (rc = dist_any(any, &any)) < 0)
+                return rc;
+            if (!any && (rc = over_budget(j, p, bw_now() - tp, bw_now() - t0, &stop)) < 0)
+                return rc;
+            int final = !any && (p == last || stop);
+            if (!any) {
+                for (int t = 0; t < w->cols * w->rows; t++)
+                    if (dist_tile_owner(t, j->size) == j->rank &&
+                        (rc = write_tile(j, j->tiles[t], t % w->cols, t / w->cols, frame, p,
+                                         final)) < 0)
+                        return rc;
+                if ((rc = keep_shown(j)) < 0 || (rc = flush_stats(j)) < 0)
+                    return rc;
+                shown_frame = frame;
+                shown_pass = p;
+                if (final && j->rank == 0 && j->rec &&
+                    path_record_add(j->rec, &j->st.cam, bw_now() - j->t_start) < 0)
+                    bw_log("control: record: %s", bw_errmsg());
+            }
+            if ((rc = sync_commands(j, 0, shown_frame, shown_pass, frame + final, &redraw,
+                                    &moved, &quit)) < 0)
+                return rc;
+            if (final) {
+                /* a whole picture: the next one is a new frame */
+                frame++;
+                moved = redraw ? moved : 0;
+                idle = !redraw;
+                break;
+            }
+            if (redraw || any)
+                break;   /* restart at pass 0 with what the commands changed */
+        }
+    }
+    if (j->rec) {
+        rc = path_record_close(j->rec);
+        j->rec = NULL;
+        if (rc < 0)
+            return rc;
+    }
+    return 0;
+}
+
 static void close_job(struct job *j)
 {
     int ntiles = j->sc.wall.cols * j->sc.wall.rows;
     if (j->tiles)
         for (int t = 0; t < ntiles; t++)
             image_free(j->tiles[t]);
+    if (j->shown)
+        for (int t = 0; t < ntiles; t++)
+            free(j->shown[t]);
+    free(j->shown);
     free(j->tiles);
+    image_free(j->coarse);
     free(j->mosaic);
     renderer_destroy(j->r);
     lod_cut_free(&j->cut);
@@ -575,9 +1192,18 @@ static void close_job(struct job *j)
     free(j->tile_owner);
     fetcher_destroy(j->fetch);
     dist_mem_destroy(j->mem);
+    path_free(j->path);
+    path_record_discard(j->rec);
+    control_close(j->chan);
+    for (int i = 0; i < j->nqueue; i++)
+        free(j->queue[i]);
+    free(j->queue);
+    free(j->queue_len);
     scene_free(&j->sc);
     store_close(j->s);
     free(j->rows);
+    if (j->stats)
+        fclose(j->stats);
 }
 
 static int alloc_images(struct job *j)
@@ -606,28 +1232,6 @@ static int alloc_images(struct job *j)
             p[3] = 255;
         }
     }
-    return 0;
-}
-
-static int write_stats(struct job *j)
-{
-    char *all = NULL;
-    int rc = j->size > 1 ? dist_gather_text(j->rows ? j->rows : "", &all) : 0;
-    if (rc < 0 || j->rank != 0)
-        return rc;
-    FILE *f = fopen(j->a.stats, "w");
-    if (!f) {
-        free(all);
-        return bw_error(BW_EIO, "--stats: %s: cannot create: %s", j->a.stats, strerror(errno));
-    }
-    fprintf(f, "frame,rank,pass,tiles,bricks_visible,bricks_drawn,dev_hits,dev_misses,ram_hits,"
-               "ram_misses,remote_gets,remote_bytes,remote_s,disk_reads,disk_bytes,disk_s,"
-               "cull_s,fetch_s,upload_s,kernel_s,readback_s,write_s,frame_s,peak_rss_mib,"
-               "anon_rss_mib,lod_coarsened,level_changes\n");
-    fputs(j->size > 1 ? all : (j->rows ? j->rows : ""), f);
-    free(all);
-    if (fclose(f) != 0)
-        return bw_error(BW_EIO, "--stats: %s: write failed", j->a.stats);
     return 0;
 }
 
@@ -664,6 +1268,8 @@ int main(int argc, char **argv)
     int ok = open_job(&j) == 0;
     if (ok)
         ok = alloc_images(&j) == 0;
+    if (ok && j.a.control && j.rank == 0 && !(j.chan = control_open(j.a.control)))
+        ok = 0;
     if (!ok)
         bw_log("brickwall-render: %s", bw_errmsg());
     if (j.size > 1 && !dist_all_ok(ok))
@@ -675,26 +1281,45 @@ int main(int argc, char **argv)
         if (j.size > 1 && !dist_all_ok(ok))
             ok = 0;
     }
-    if (ok && j.rank == 0 && !j.a.quiet)
-        printf("brickwall-render: %d rank(s), wall %s (%dx%d tiles of %dx%d), device %s\n",
-               j.size, j.sc.wall.name, j.sc.wall.cols, j.sc.wall.rows, j.sc.wall.tile_w,
-               j.sc.wall.tile_h, renderer_device(j.r));
+    if (ok && j.a.control && !j.lod) {
+        ok = 0;
+        if (j.rank == 0)
+            bw_log("brickwall-render: --control draws levels of detail: drop --level");
+    }
+    /* with --control stdin, stdout carries the answers and nothing else */
+    FILE *info = j.a.control && !strcmp(j.a.control, "stdin") ? stderr : stdout;
+    if (ok && j.rank == 0 && !j.a.quiet) {
+        fprintf(info, "brickwall-render: %d rank(s), wall %s (%dx%d tiles of %dx%d), device %s\n",
+                j.size, j.sc.wall.name, j.sc.wall.cols, j.sc.wall.rows, j.sc.wall.tile_w,
+                j.sc.wall.tile_h, renderer_device(j.r));
+        fflush(info);
+    }
+    if (ok && j.rank == 0 && j.chan && control_port(j.chan) >= 0) {
+        /* always said: a client needs the port (tcp:...:0 picks one) */
+        fprintf(stderr, "brickwall-render: control on port %d\n", control_port(j.chan));
+        fflush(stderr);
+    }
     double t0 = bw_now();
     int nframes = j.a.max_frames && j.a.max_frames < j.a.frames ? j.a.max_frames : j.a.frames;
+    if (ok && j.a.control) {
+        if (steer_session(&j) < 0) {
+            bw_log("brickwall-render: %s", bw_errmsg());
+            dist_abort(1);
+        }
+        nframes = 0;
+    }
     for (int f = 0; ok && f < nframes; f++) {
         ok = render_frame(&j, f) == 0;
         if (ok && j.a.mosaic)
             ok = write_mosaic(&j, f) == 0;
+        if (ok)
+            ok = flush_stats(&j) == 0;
         if (!ok) {
             bw_log("brickwall-render: frame %d: %s", f, bw_errmsg());
             dist_abort(1);
         }
     }
-    if (ok && j.a.stats && write_stats(&j) < 0) {
-        bw_log("brickwall-render: %s", bw_errmsg());
-        ok = 0;
-    }
-    if (ok && j.rank == 0 && !j.a.quiet)
+    if (ok && j.rank == 0 && !j.a.quiet && nframes > 0)
         printf("brickwall-render: %d frame(s) in %.2f s (%.3f s a frame), tiles in %s\n",
                nframes, bw_now() - t0, (bw_now() - t0) / nframes, j.a.out);
     close_job(&j);

@@ -57,7 +57,7 @@ TOOLS    := $(BUILD)/brickwall-prep $(BUILD)/brickwall-info \
             $(BUILD)/brickwall-compare $(BUILD)/brickwall-ref \
             $(BUILD)/brickwall-render
 TEST_SRC := $(wildcard tests/test_*.c)
-TESTS    := $(TEST_SRC:tests/%.c=$(BUILD)/tests/%) $(BUILD)/tests/mpi_latency
+TESTS    := $(TEST_SRC:tests/%.c=$(BUILD)/tests/%) $(patsubst tests/%.c,$(BUILD)/tests/%,$(wildcard tests/mpi_*.c))
 
 .PHONY: all deps test-deps run test perf fuzz clean
 .SECONDARY:

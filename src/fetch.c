@@ -14,6 +14,12 @@
 #include <string.h>
 
 #define FETCH_AHEAD 8
+/* Gets whose wait failed but which may still write their buffer (remote
+ * pending()) are parked in `lost`, their entries pinned in the cache, never
+ * dropped, never served, until pending() says they are over.  Every Get in
+ * flight must have room there should it fail: nlost + nahead (+ 1 during a
+ * synchronous Get) <= FETCH_LOST. */
+#define FETCH_LOST (2 * FETCH_AHEAD)
 
 struct inflight { int64_t id; int handle; void *buf; };
 
@@ -26,6 +32,8 @@ struct fetcher {
     int64_t *list, nlist, cap, cursor;   /* the prefetch list */
     struct inflight ahead[FETCH_AHEAD];
     int nahead;
+    struct inflight lost[FETCH_LOST];
+    int nlost;
 };
 
 struct fetcher *fetcher_create(struct store *s, size_t ram_budget,
@@ -45,13 +53,47 @@ struct fetcher *fetcher_create(struct store *s, size_t ram_budget,
     return f;
 }
 
+/* After a failed wait: 1 when in's Get may still write in.buf, which is then
+ * parked (its entry stays pinned); 0 when the Get is over (the caller drops
+ * the entry). */
+static int park(struct fetcher *f, struct inflight in)
+{
+    if (!f->remote.pending || !f->remote.pending(f->remote.ctx, in.handle))
+        return 0;
+    f->lost[f->nlost++] = in;   /* room: FETCH_LOST */
+    return 1;
+}
+
+/* Drops the parked entries whose Gets are over. */
+static void reap_lost(struct fetcher *f)
+{
+    for (int i = 0; i < f->nlost;) {
+        if (f->remote.pending(f->remote.ctx, f->lost[i].handle)) {
+            i++;
+            continue;
+        }
+        ramcache_drop(f->rc, f->lost[i].id);
+        f->lost[i] = f->lost[--f->nlost];
+    }
+}
+
+static int is_lost(struct fetcher *f, int64_t id)
+{
+    reap_lost(f);
+    for (int i = 0; i < f->nlost; i++)
+        if (f->lost[i].id == id)
+            return 1;
+    return 0;
+}
+
 static void drain(struct fetcher *f)
 {
-    for (int i = 0; i < f->nahead; i++) {
-        f->remote.wait(f->remote.ctx, f->ahead[i].handle);
-        ramcache_drop(f->rc, f->ahead[i].id);
-    }
+    for (int i = 0; i < f->nahead; i++)
+        if (f->remote.wait(f->remote.ctx, f->ahead[i].handle) == 0 || !park(f, f->ahead[i]))
+            ramcache_drop(f->rc, f->ahead[i].id);
     f->nahead = 0;
+    if (f->nlost > 0)
+        reap_lost(f);
 }
 
 void fetcher_destroy(struct fetcher *f)
@@ -59,7 +101,10 @@ void fetcher_destroy(struct fetcher *f)
     if (!f)
         return;
     drain(f);
-    ramcache_destroy(f->rc);
+    /* with Gets that may still write into it the cache is leaked on purpose
+     * (the job is failing anyway) */
+    if (f->nlost == 0)
+        ramcache_destroy(f->rc);
     free(f->list);
     free(f);
 }
@@ -74,7 +119,8 @@ static int is_local(const struct fetcher *f, const struct store_brick *b)
  * flight, while the RAM budget allows. */
 static void top_up(struct fetcher *f)
 {
-    while (f->nahead < FETCH_AHEAD && f->cursor < f->nlist) {
+    while (f->nahead < FETCH_AHEAD && f->nlost + f->nahead + 1 < FETCH_LOST &&
+           f->cursor < f->nlist) {
         int64_t id = f->list[f->cursor];
         const struct store_brick *b = store_brick(f->s, id);
         if (!b || is_local(f, b) || ramcache_contains(f->rc, id)) {
@@ -124,10 +170,13 @@ static void *take_inflight(struct fetcher *f, int64_t id)
         f->ahead[i] = f->ahead[--f->nahead];
         double t0 = bw_now();
         int rc = f->remote.wait(f->remote.ctx, in.handle);
+        int kept = rc < 0 && park(f, in);   /* the Get may still write in.buf */
         if (rc == 0)
             rc = store_check_brick(f->s, id, in.buf);
         f->st.remote_s += bw_now() - t0;
         f->st.ram_misses++;
+        if (kept)
+            return NULL;
         if (rc < 0) {
             ramcache_drop(f->rc, id);
             return NULL;
@@ -146,6 +195,10 @@ static const void *acquire(void *ctx, int64_t id)
             top_up(f);
             return q;
         }
+    if (f->nlost > 0 && is_lost(f, id)) {   /* its entry holds no payload */
+        bw_error(BW_EMPI, "fetch: brick %lld: its failed Get may still be writing", (long long)id);
+        return NULL;
+    }
     void *p = ramcache_get(f->rc, id);
     if (p) {
         f->st.ram_hits++;
@@ -176,8 +229,13 @@ static const void *acquire(void *ctx, int64_t id)
         f->st.local_bytes += b->size;
         f->st.local_s += bw_now() - t0;
     } else {
-        int h = f->remote.start(f->remote.ctx, id, p, (size_t)b->size);
+        int h = f->nlost + f->nahead < FETCH_LOST
+                    ? f->remote.start(f->remote.ctx, id, p, (size_t)b->size)
+                    : bw_error(BW_EMPI, "fetch: brick %lld: %d failed Gets may still be writing; "
+                               "no more remote reads", (long long)id, f->nlost);
         rc = h < 0 ? h : f->remote.wait(f->remote.ctx, h);
+        if (h >= 0 && rc < 0 && park(f, (struct inflight){id, h, p}))
+            return NULL;   /* the Get may still write p: p stays */
         if (rc == 0)
             rc = store_check_brick(f->s, id, p);
         f->st.remote_gets++;
@@ -202,6 +260,12 @@ static void release(void *ctx, int64_t id)
     ramcache_unpin(f->rc, id);
 }
 
+static void poll_remote(void *ctx)
+{
+    struct fetcher *f = ctx;
+    f->remote.poll(f->remote.ctx);
+}
+
 void fetcher_source(struct fetcher *f, struct brick_source *src)
 {
     memset(src, 0, sizeof *src);
@@ -209,6 +273,8 @@ void fetcher_source(struct fetcher *f, struct brick_source *src)
     src->acquire = acquire;
     src->release = release;
     src->prefetch = prefetch;
+    if (f->has_remote && f->remote.poll)
+        src->poll = poll_remote;
 }
 
 void fetcher_get_stats(const struct fetcher *f, struct fetch_stats *st)

@@ -21,8 +21,17 @@ struct fetch_remote {
     /* Starts fetching brick id (n bytes) into buf; returns a handle >= 0 or
      * a negative BW_E* code.  NULL when there is no remote side. */
     int (*start)(void *ctx, int64_t id, void *buf, size_t n);
-    /* Waits for handle; 0 or a negative BW_E* code. */
+    /* Waits for handle: 0 when the bytes are in buf, else a negative BW_E*
+     * code (the bytes are not to be used). */
     int (*wait)(void *ctx, int handle);
+    /* Optional (NULL: a failed wait always ends the Get).  After wait
+     * failed: 1 while the Get may still write into its buf -- the handle
+     * stays held and buf must stay allocated and unused; ask again later --
+     * 0 once it cannot (the handle is given back). */
+    int (*pending)(void *ctx, int handle);
+    /* Optional: lets the remote side serve others (between brick launches;
+     * fetcher_source() passes it on as brick_source.poll). */
+    void (*poll)(void *ctx);
 };
 
 struct fetch_stats {

@@ -68,6 +68,26 @@ else
   awk -v w="${w0:-0}" 'BEGIN {exit !(w >= 200)}' && ok "without the progress thread: $(grep -o 'worst [0-9.]* ms' "$T/lat0.log") (the failure mode the thread fixes)" || bad "latency probe did not run"
 fi
 
+# Steering primitives (tests/mpi_steer.c) beside the windows and the progress
+# thread: broadcasts of 0 B to 40 MiB, notifications in order, any/max, the
+# text gather, the cost of dist_notified, a busy owner serving Gets.  Then,
+# with the thread off over TCP, the poll hook the renderer calls between
+# brick launches (brick_source.poll) is what serves the busy owner's Gets.
+steer() {  # name env... : mpi_steer on $np ranks
+  name=$1; shift
+  if env "$@" timeout 60 sh tools/mpirun.sh $np "$BUILD/tests/mpi_steer" "$T/lat" > "$T/steer.log" 2>&1; then
+    ok "$name np=$np: $(grep -o 'nothing waiting: [0-9.]* us\|worst [0-9.]* ms' "$T/steer.log" | sed 's/nothing waiting: /dist_notified /; s/^worst/busy owner: worst Get/' | paste -sd, -)"
+  else
+    bad "$name np=$np"; cat "$T/steer.log"
+  fi
+}
+for transport in shm tcp; do
+  for np in 1 2 3 4; do steer "steering over $transport" BRICKWALL_TRANSPORT=$transport; done
+done
+for np in 2 3; do
+  steer "steering over tcp, poll hook instead of the thread" BRICKWALL_TRANSPORT=tcp BRICKWALL_NO_PROGRESS_THREAD=1
+done
+
 # Budgets: a 512^3 16-bit store (256 MiB) on 4 ranks with 16 MiB RAM and
 # 8 MiB device caches each renders the same picture as one rank with room to
 # spare, and each rank's anonymous resident memory stays within its budgets

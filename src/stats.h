@@ -66,12 +66,12 @@
       "peak resident set size of the process so far (getrusage), MiB")                      \
     X(ANON_RSS_MIB, anon_rss_mib, F64, MAX, "%.1f",                                         \
       "anonymous resident memory (RssAnon) at the end of the frame, MiB")                   \
-    X(LOD_COARSENED, lod_coarsened, I64, SUM, STATS_FMT_I64,                                \
-      "bricks drawn at a coarser level than the one asked for")                             \
-    X(LEVEL_CHANGES, level_changes, I64, SUM, STATS_FMT_I64,                                \
-      "changes of the level drawn during the frame")                                        \
+    X(LOD_COARSENED, lod_coarsened, I64, MAX, STATS_FMT_I64,                                \
+      "bricks of the frame's cut coarsened to fit the budgets (the same on every rank)")    \
+    X(LEVEL_CHANGES, level_changes, I64, MAX, STATS_FMT_I64,                                \
+      "bricks whose refinement changed since the previous cut (first pass; every rank)")    \
     X(LEVELS, levels, I64, MAX, STATS_FMT_I64,                                              \
-      "deepest octree level drawn (0 = coarsest)")                                          \
+      "deepest octree level drawn in the pass (0 = the root)")                                          \
     X(BRICKS_FETCHED, bricks_fetched, I64, SUM, STATS_FMT_I64,                              \
       "bricks the fetcher delivered (RAM, disk or remote)")                                 \
     X(CORRUPT_BRICKS, corrupt_bricks, I64, SUM, STATS_FMT_I64,                              \

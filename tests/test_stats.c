@@ -31,6 +31,7 @@ static const char *const want_names[] = {
 
 static const char *const key_names[] = {"frame", "rank", "pass"};
 static const char *const max_names[] = {"frame_s", "peak_rss_mib", "anon_rss_mib", "levels",
+                                        "lod_coarsened", "level_changes",
                                         "anon_rss_peak_mib"};
 static const char *const real_names[] = {
     "remote_s", "disk_s", "cull_s", "fetch_s", "upload_s", "kernel_s", "readback_s",

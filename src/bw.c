@@ -64,6 +64,7 @@ const char *bw_errmsg(void) { return errbuf; }
 void bw_errclear(void) { errbuf[0] = '\0'; }
 
 void bw_log_set_rank(int rank) { log_rank = rank; }
+int bw_log_rank(void) { return log_rank; }
 
 void bw_log(const char *fmt, ...)
 {

@@ -48,6 +48,8 @@ void bw_errclear(void);
 /* Logging to stderr with a "[rank N] " prefix once bw_log_rank() was set
  * (>= 0).  Library code never prints to stdout. */
 void bw_log_set_rank(int rank);
+/* The rank bw_log_set_rank() set (-1: none, a single-rank run). */
+int bw_log_rank(void);
 void bw_log(const char *fmt, ...) __attribute__((format(printf, 1, 2)));
 
 /* Overflow-checked size arithmetic: return 0 on success, -BW_ERANGE on

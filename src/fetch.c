@@ -6,12 +6,22 @@
  * not-yet-filled RAM cache entry and a Get handle in `ahead`.  acquire() of
  * such a brick waits for its Get (usually long done) and tops the pipeline
  * up again, so the network works while the kernel draws.
+ *
+ * Damaged bricks (fetch.h): `stand`, allocated at the first one, holds per
+ * brick NOT_DAMAGED or the brick drawn instead (an ancestor id, or -1).
+ * Finding the ancestor acquires it, which may find it damaged too: the
+ * recursion climbs at most one level a call, and the ancestor's line comes
+ * first.
  */
 #include "fetch.h"
+#include "crc32c.h"
 #include "ramcache.h"
 
+#include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+
+#define NOT_DAMAGED (-2)
 
 #define FETCH_AHEAD 8
 /* Gets whose wait failed but which may still write their buffer (remote
@@ -34,7 +44,17 @@ struct fetcher {
     int nahead;
     struct inflight lost[FETCH_LOST];
     int nlost;
+    int64_t *stand;                      /* see the file comment; NULL: none yet */
+    int fail_rc;                         /* last acquire failure not a damage */
 };
+
+static const void *acquire(void *ctx, int64_t id);
+static void release(void *ctx, int64_t id);
+
+static int is_damaged(const struct fetcher *f, int64_t id)
+{
+    return f->stand && f->stand[id] != NOT_DAMAGED;
+}
 
 struct fetcher *fetcher_create(struct store *s, size_t ram_budget,
                                const struct fetch_remote *remote)
@@ -106,6 +126,7 @@ void fetcher_destroy(struct fetcher *f)
     if (f->nlost == 0)
         ramcache_destroy(f->rc);
     free(f->list);
+    free(f->stand);
     free(f);
 }
 
@@ -123,7 +144,7 @@ static void top_up(struct fetcher *f)
            f->cursor < f->nlist) {
         int64_t id = f->list[f->cursor];
         const struct store_brick *b = store_brick(f->s, id);
-        if (!b || is_local(f, b) || ramcache_contains(f->rc, id)) {
+        if (!b || is_local(f, b) || ramcache_contains(f->rc, id) || is_damaged(f, id)) {
             f->cursor++;
             continue;
         }
@@ -161,6 +182,57 @@ static void prefetch(void *ctx, const int64_t *ids, int64_t n)
     top_up(f);
 }
 
+/* Brick id's payload in buf (its pinned, filled cache entry) failed its CRC:
+ * drops the entry, records the brick as damaged with its nearest intact
+ * ancestor, counts and reports it (fetch.h).  0, or the failure that stopped
+ * the search for the ancestor (message kept; the brick stays unrecorded). */
+static int damaged(struct fetcher *f, int64_t id, const void *buf, int remote)
+{
+    const struct oct_layout *lay = store_layout(f->s);
+    const struct store_brick *b = store_brick(f->s, id);
+    uint32_t got = crc32c(0, buf, (size_t)b->size);
+    ramcache_drop(f->rc, id);
+    if (!f->stand) {
+        if (!(f->stand = malloc(sizeof *f->stand * (size_t)lay->nbricks)))
+            return bw_error(BW_ENOMEM, "fetch: no memory to record damaged bricks");
+        for (int64_t i = 0; i < lay->nbricks; i++)
+            f->stand[i] = NOT_DAMAGED;
+    }
+    int64_t anc = oct_parent(lay, id);
+    if (anc >= 0) {
+        if (acquire(f, anc))
+            release(f, anc);
+        else if (is_damaged(f, anc))
+            anc = f->stand[anc];       /* its stand-in is ours */
+        else
+            return f->fail_rc;
+    }
+    f->stand[id] = anc;
+    f->st.corrupt_bricks++;
+    const char *file = store_brick_file(f->s, id);
+    char what[96] = "no intact ancestor: drawn empty";
+    if (anc >= 0) {
+        int l;
+        int64_t g[3];
+        oct_brick_coords(lay, anc, &l, g);
+        snprintf(what, sizeof what, "drawn from ancestor %lld level %d", (long long)anc, l);
+    }
+    /* one line, and it names the rank even on a single-rank run */
+    bw_log("%scorrupt brick %lld level %d (%d,%d,%d): %s offset %llu: expected CRC 0x%08x, "
+           "got 0x%08x (%s); %s", bw_log_rank() < 0 ? "[rank 0] " : "", (long long)id,
+           b->level, b->g[0], b->g[1], b->g[2], file ? file : store_dir(f->s),
+           (unsigned long long)b->offset, b->crc, got, remote ? "MPI Get" : "local read", what);
+    return 0;
+}
+
+/* Records a failure of acquire() that is not a damaged brick (for
+ * stand_in()); returns NULL. */
+static void *failed(struct fetcher *f, int rc)
+{
+    f->fail_rc = rc < 0 ? rc : -BW_EIO;
+    return NULL;
+}
+
 static void *take_inflight(struct fetcher *f, int64_t id)
 {
     for (int i = 0; i < f->nahead; i++) {
@@ -176,10 +248,14 @@ static void *take_inflight(struct fetcher *f, int64_t id)
         f->st.remote_s += bw_now() - t0;
         f->st.ram_misses++;
         if (kept)
-            return NULL;
+            return failed(f, rc);
+        if (rc == -BW_ECHECKSUM) {
+            rc = damaged(f, id, in.buf, 1);
+            return rc < 0 ? failed(f, rc) : NULL;
+        }
         if (rc < 0) {
             ramcache_drop(f->rc, id);
-            return NULL;
+            return failed(f, rc);
         }
         return in.buf;
     }
@@ -197,19 +273,23 @@ static const void *acquire(void *ctx, int64_t id)
         }
     if (f->nlost > 0 && is_lost(f, id)) {   /* its entry holds no payload */
         bw_error(BW_EMPI, "fetch: brick %lld: its failed Get may still be writing", (long long)id);
-        return NULL;
+        return failed(f, -BW_EMPI);
     }
     void *p = ramcache_get(f->rc, id);
     if (p) {
         f->st.ram_hits++;
         return p;
     }
-    f->st.ram_misses++;
     const struct store_brick *b = store_brick(f->s, id);
     if (!b) {
         bw_error(BW_EARG, "fetch: brick %lld does not exist", (long long)id);
+        return failed(f, -BW_EARG);
+    }
+    if (is_damaged(f, id)) {   /* found before and reported: never read again */
+        bw_error(BW_ECHECKSUM, "fetch: brick %lld is damaged", (long long)id);
         return NULL;
     }
+    f->st.ram_misses++;
     p = ramcache_alloc(f->rc, id, (size_t)b->size);
     if (!p && f->nahead > 0) {
         drain(f);            /* prefetched bricks hold the budget: give it back */
@@ -219,7 +299,7 @@ static const void *acquire(void *ctx, int64_t id)
     if (!p) {
         bw_error(BW_ENOMEM, "--ram-mem: cannot hold brick %lld (%llu bytes) with the pinned bricks",
                  (long long)id, (unsigned long long)b->size);
-        return NULL;
+        return failed(f, -BW_ENOMEM);
     }
     double t0 = bw_now();
     int rc;
@@ -235,16 +315,20 @@ static const void *acquire(void *ctx, int64_t id)
                                "no more remote reads", (long long)id, f->nlost);
         rc = h < 0 ? h : f->remote.wait(f->remote.ctx, h);
         if (h >= 0 && rc < 0 && park(f, (struct inflight){id, h, p}))
-            return NULL;   /* the Get may still write p: p stays */
+            return failed(f, rc);   /* the Get may still write p: p stays */
         if (rc == 0)
             rc = store_check_brick(f->s, id, p);
         f->st.remote_gets++;
         f->st.remote_bytes += b->size;
         f->st.remote_s += bw_now() - t0;
     }
+    if (rc == -BW_ECHECKSUM) {
+        rc = damaged(f, id, p, !is_local(f, b));
+        return rc < 0 ? failed(f, rc) : NULL;
+    }
     if (rc < 0) {
         ramcache_drop(f->rc, id);
-        return NULL;
+        return failed(f, rc);
     }
     top_up(f);
     struct ramcache_stats rs;
@@ -258,6 +342,15 @@ static void release(void *ctx, int64_t id)
 {
     struct fetcher *f = ctx;
     ramcache_unpin(f->rc, id);
+}
+
+static int stand_in(void *ctx, int64_t id, int64_t *anc)
+{
+    struct fetcher *f = ctx;
+    if (!is_damaged(f, id))
+        return f->fail_rc < 0 ? f->fail_rc : -BW_EIO;   /* acquire's message stands */
+    *anc = f->stand[id];
+    return 0;
 }
 
 static void poll_remote(void *ctx)
@@ -275,6 +368,7 @@ void fetcher_source(struct fetcher *f, struct brick_source *src)
     src->prefetch = prefetch;
     if (f->has_remote && f->remote.poll)
         src->poll = poll_remote;
+    src->stand_in = stand_in;
 }
 
 void fetcher_get_stats(const struct fetcher *f, struct fetch_stats *st)

@@ -4,6 +4,15 @@
  * remote owner through a callback (dist.c plugs in MPI_Get there).  Every
  * payload that enters the cache from disk or the network has its CRC
  * checked.
+ *
+ * Damaged bricks.  A payload whose CRC does not match never enters the
+ * cache.  The brick is remembered as damaged for the rest of the run (never
+ * read again), its nearest intact ancestor is found (each candidate
+ * acquired, so checked), and one line goes to stderr:
+ *   [rank R] corrupt brick ID level L (X,Y,Z): FILE offset O: expected CRC
+ *   0xE, got 0xA (local read|MPI Get); drawn from ancestor A level LA
+ * or "...; no intact ancestor: drawn empty".  acquire() of a damaged brick
+ * returns NULL and the source's stand_in() names the ancestor (render.h).
  */
 #ifndef FETCH_H
 #define FETCH_H
@@ -40,6 +49,7 @@ struct fetch_stats {
     uint64_t remote_gets, remote_bytes;
     double local_s, remote_s;
     size_t ram_peak;
+    uint64_t corrupt_bricks;   /* distinct bricks found damaged, each once */
 };
 
 struct fetcher;

@@ -4,6 +4,7 @@
  *   brickwall-info STORE                   summary
  *   brickwall-info STORE --verify          every brick's CRC and every shared
  *                                          boundary against its neighbour
+ *   brickwall-info STORE --bricks          the brick table, one line a brick
  *   brickwall-info STORE --export L F.raw  level L as a raw little-endian
  *                                          volume of the stored type
  */
@@ -19,9 +20,11 @@
 
 static void usage(FILE *f)
 {
-    fprintf(f, "usage: brickwall-info STORE [--verify] [--export LEVEL FILE.raw]\n"
+    fprintf(f, "usage: brickwall-info STORE [--verify | --bricks | --export LEVEL FILE.raw]\n"
                "  --verify             check every brick's checksum and shared boundaries;\n"
                "                       exit 0 when clean, 1 listing every bad brick\n"
+               "  --bricks             list every brick: id level gx gy gz shard offset size\n"
+               "                       crc vmin vmax file (shard -1 = coarse.bwd)\n"
                "  --export LEVEL FILE  write level LEVEL (0 = root) as raw little-endian\n"
                "                       voxels of the stored type, x fastest\n");
 }
@@ -58,6 +61,22 @@ static void summary(const struct store *s)
     }
     printf("bytes      %llu\n", (unsigned long long)total);
     printf("metadata   %s\n", store_json(s));
+}
+
+/* The brick table, one line a brick, after a header line naming the
+ * columns (for scripts: where each brick's bytes are). */
+static int list_bricks(struct store *s)
+{
+    const struct oct_layout *lay = store_layout(s);
+    printf("id level gx gy gz shard offset size crc vmin vmax file\n");
+    for (int64_t id = 0; id < lay->nbricks; id++) {
+        const struct store_brick *b = store_brick(s, id);
+        const char *file = store_brick_file(s, id);
+        printf("%lld %d %d %d %d %d %llu %llu 0x%08x %u %u %s\n", (long long)id, b->level,
+               b->g[0], b->g[1], b->g[2], b->shard, (unsigned long long)b->offset,
+               (unsigned long long)b->size, b->crc, b->vmin, b->vmax, file ? file : "?");
+    }
+    return 0;
 }
 
 static size_t brick_buf_bytes(const struct store *s)
@@ -220,13 +239,15 @@ out:
 int main(int argc, char **argv)
 {
     const char *dir = NULL, *export_path = NULL;
-    int do_verify = 0, level = -1;
+    int do_verify = 0, do_bricks = 0, level = -1;
     for (int i = 1; i < argc; i++) {
         if (!strcmp(argv[i], "--help") || !strcmp(argv[i], "-h")) {
             usage(stdout);
             return 0;
         } else if (!strcmp(argv[i], "--verify")) {
             do_verify = 1;
+        } else if (!strcmp(argv[i], "--bricks")) {
+            do_bricks = 1;
         } else if (!strcmp(argv[i], "--export")) {
             char *end;
             if (i + 2 >= argc || (level = (int)strtol(argv[i + 1], &end, 10), *end)) {
@@ -256,6 +277,8 @@ int main(int argc, char **argv)
         rc = export_level(s, level, export_path);
     else if (do_verify)
         rc = verify(s);
+    else if (do_bricks)
+        rc = list_bricks(s);
     else
         summary(s);
     store_close(s);

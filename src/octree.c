@@ -206,6 +206,23 @@ int oct_children(const struct oct_layout *o, int64_t id, int64_t out[OCT_MAX_CHI
     return cnt;
 }
 
+int64_t oct_parent(const struct oct_layout *o, int64_t id)
+{
+    int l;
+    int64_t g[3];
+    oct_brick_coords(o, id, &l, g);
+    if (l == 0)
+        return -1;
+    const struct oct_level *lv = &o->level[l - 1], *fine = &o->level[l];
+    for (int a = 0; a < 3; a++) {
+        if (fine->shift[a] < lv->shift[a])
+            g[a] /= 2;
+        if (g[a] > lv->nbricks[a] - 1)
+            g[a] = lv->nbricks[a] - 1;
+    }
+    return oct_brick_id(o, l - 1, g);
+}
+
 static uint64_t spread3(uint32_t v)
 {
     uint64_t x = v & 0x1fffff;

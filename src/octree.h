@@ -97,6 +97,12 @@ void oct_data_box(const struct oct_layout *o, int64_t id, double lo[3],
 #define OCT_MAX_CHILDREN 27
 int oct_children(const struct oct_layout *o, int64_t id, int64_t out[OCT_MAX_CHILDREN]);
 
+/* Parent of brick id at the next coarser level, the inverse of
+ * oct_children(): g/2 along each halved axis, clamped to the coarser
+ * level's last brick (which adopts the finer bricks beyond 2g+1).  -1 for
+ * the root. */
+int64_t oct_parent(const struct oct_layout *o, int64_t id);
+
 /* Interleaves the low 21 bits of x, y, z (x in bit 0). */
 uint64_t oct_morton3(uint32_t x, uint32_t y, uint32_t z);
 

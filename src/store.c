@@ -114,6 +114,7 @@ struct store {
     char *json;
     unsigned char *coarse;          /* whole coarse.bwd */
     size_t coarse_len;
+    char *coarse_path;
     int nshards;
     char **shard_path;
     int *shard_fd;                  /* -1 = not open */
@@ -469,14 +470,11 @@ struct store *store_open(const char *dir)
     }
     if (check_shard_header(s, s->coarse, STORE_REPLICATED, s->coarse_len, cpath) < 0)
         goto fail;
-    for (int64_t id = 0; id < s->lay.nbricks; id++)
-        if (s->bricks[id].shard == STORE_REPLICATED &&
-            store_check_brick(s, id, s->coarse + s->bricks[id].offset) < 0) {
-            bw_error(BW_ECHECKSUM, "%s: brick %lld: payload CRC mismatch", cpath, (long long)id);
-            goto fail;
-        }
+    /* A damaged replicated brick does not stop the store from opening: its
+     * CRC is checked on every store_read_brick(), which reports it, so a
+     * renderer can draw around it and --verify can list it. */
+    s->coarse_path = cpath;
     free(ipath);
-    free(cpath);
     return s;
 fail:
     free(buf);
@@ -503,6 +501,7 @@ void store_close(struct store *s)
     free(s->shard_map);
     free(s->shard_len);
     free(s->coarse);
+    free(s->coarse_path);
     free(s->json);
     free(s->bricks);
     free(s->dir);
@@ -606,14 +605,34 @@ const void *store_replicated_payload(const struct store *s, int64_t id)
     return b && b->shard == STORE_REPLICATED ? s->coarse + b->offset : NULL;
 }
 
+const char *store_brick_file(struct store *s, int64_t id)
+{
+    const struct store_brick *b = store_brick(s, id);
+    if (!b)
+        return NULL;
+    if (b->shard == STORE_REPLICATED)
+        return s->coarse_path;
+    if (!s->shard_path[b->shard])
+        s->shard_path[b->shard] = shard_name(s->dir, b->shard);
+    return s->shard_path[b->shard];
+}
+
 int store_check_brick(const struct store *s, int64_t id, const void *buf)
 {
     const struct store_brick *b = &s->bricks[id];
     uint32_t c = crc32c(0, buf, (size_t)b->size);
-    if (c != b->crc)
-        return bw_error(BW_ECHECKSUM, "%s: brick %lld (level %d at %d,%d,%d): CRC 0x%08x, index says 0x%08x",
-                        s->dir, (long long)id, b->level, b->g[0], b->g[1], b->g[2], c, b->crc);
-    return 0;
+    if (c == b->crc)
+        return 0;
+    /* the file the payload lives in (a shard not opened here yet: its
+     * default name) */
+    char dflt[64] = "";
+    const char *file = b->shard == STORE_REPLICATED ? s->coarse_path : s->shard_path[b->shard];
+    if (!file)
+        snprintf(dflt, sizeof dflt, "/shard-%04d.bwd", b->shard);
+    return bw_error(BW_ECHECKSUM, "%s%s: offset %llu: brick %lld (level %d at %d,%d,%d): "
+                    "CRC 0x%08x, index says 0x%08x", file ? file : s->dir, dflt,
+                    (unsigned long long)b->offset, (long long)id, b->level, b->g[0], b->g[1],
+                    b->g[2], c, b->crc);
 }
 
 int store_read_brick(struct store *s, int64_t id, void *buf, size_t bufsize)
@@ -626,7 +645,7 @@ int store_read_brick(struct store *s, int64_t id, void *buf, size_t bufsize)
                         bufsize, (unsigned long long)b->size);
     if (b->shard == STORE_REPLICATED) {
         memcpy(buf, s->coarse + b->offset, (size_t)b->size);
-        return 0;
+        return store_check_brick(s, id, buf);
     }
     int rc = store_open_shard(s, b->shard);
     if (rc < 0)
@@ -636,10 +655,7 @@ int store_read_brick(struct store *s, int64_t id, void *buf, size_t bufsize)
     else if ((rc = read_all(s->shard_fd[b->shard], buf, (size_t)b->size, b->offset,
                             s->shard_path[b->shard])) < 0)
         return rc;
-    if (store_check_brick(s, id, buf) < 0)
-        return bw_error(BW_ECHECKSUM, "%s: offset %llu: %s", s->shard_path[b->shard],
-                        (unsigned long long)b->offset, bw_errmsg());
-    return 0;
+    return store_check_brick(s, id, buf);
 }
 
 /* ---- writing ---- */

@@ -60,7 +60,9 @@ struct store_brick {
 struct store;
 
 /* Opens the store directory dir: reads and validates the index, loads the
- * replicated part whole (checking every brick's CRC).  Shard files are opened
+ * replicated part whole (its header checked; a brick's CRC is checked when
+ * it is read, so a damaged replicated brick is reported by
+ * store_read_brick() and does not stop the store opening).  Shard files are opened
  * lazily on first access, at dir/shard-NNNN.bwd unless store_set_shard_path()
  * said otherwise.  Returns NULL with the error recorded (naming the file and
  * field) on any problem. */
@@ -91,14 +93,21 @@ int store_open_shard(struct store *s, int shard);
  * header included, so brick offsets index it directly).  The mapping lives
  * until store_close(). */
 int store_map_shard(struct store *s, int shard, const void **base, size_t *len);
-/* Payload of a replicated brick, in memory (NULL for a sharded brick). */
+/* Payload of a replicated brick, in memory (NULL for a sharded brick); its
+ * CRC is not checked here. */
 const void *store_replicated_payload(const struct store *s, int64_t id);
+/* Path of the file that holds brick id (coarse.bwd or its shard, as
+ * store_set_shard_path() left it); valid until that path changes or
+ * store_close().  NULL for no such brick or no memory. */
+const char *store_brick_file(struct store *s, int64_t id);
 
 /* Reads brick id's payload into buf (bufsize >= size) from wherever it lives
- * and checks its CRC.  0, -BW_EIO, or -BW_ECHECKSUM (message names the brick,
- * file and offset). */
+ * and checks its CRC.  0, -BW_EIO, or -BW_ECHECKSUM with the message
+ * "FILE: offset O: brick ID (level L at X,Y,Z): CRC 0xACTUAL, index says
+ * 0xEXPECTED". */
 int store_read_brick(struct store *s, int64_t id, void *buf, size_t bufsize);
-/* Checks a payload against brick id's CRC: 0 or -BW_ECHECKSUM. */
+/* Checks a payload against brick id's CRC: 0 or -BW_ECHECKSUM (the message
+ * as store_read_brick's). */
 int store_check_brick(const struct store *s, int64_t id, const void *buf);
 
 /* ---- writing (used by brickwall-prep) ---- */

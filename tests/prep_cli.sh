@@ -292,16 +292,18 @@ else
 fi
 rm -rf "$st" "$T"/flip.exp*
 
-# A flipped bit in coarse.bwd (loaded and checked whole at open): open fails.
+# A flipped payload bit in coarse.bwd: the store still opens (a renderer
+# draws around the brick, tests/corrupt.sh), --verify names the brick in
+# coarse.bwd and exits 1.
 st=$T/coarse_flip.store
 "$PREP" --synthetic demo:48 --brick 16 -o "$st" --quiet > /dev/null 2>&1
 $MKVOL flip "$st/coarse.bwd" 4200
-"$INFO" "$st" > /dev/null 2> "$T/cf.err"
+"$INFO" "$st" --verify > "$T/cf.err" 2>&1
 rc=$?
-if [ "$rc" -ne 0 ] && grep -q 'coarse\.bwd' "$T/cf.err"; then
-  pass coarse_flip_open_fails
+if [ "$rc" -eq 1 ] && [ "$(grep -c '^BAD brick .*coarse\.bwd: offset' "$T/cf.err")" -eq 1 ]; then
+  pass coarse_flip_verify_fails
 else
-  fail coarse_flip_open_fails "exit $rc, stderr: $(head -n 1 "$T/cf.err")"
+  fail coarse_flip_verify_fails "exit $rc, output: $(head -n 1 "$T/cf.err")"
 fi
 rm -rf "$st"
 

@@ -237,6 +237,8 @@ static void test_checksums_catch_every_bit(void **state)
             flip_bit(sp, (long)(b->offset + byte), bit);
             assert_int_equal(store_read_brick(s, id, buf, cap), -BW_ECHECKSUM);
             assert_non_null(strstr(bw_errmsg(), "CRC"));
+            assert_int_equal(strncmp(bw_errmsg(), sp, strlen(sp)), 0);  /* file once */
+            assert_null(strstr(bw_errmsg() + strlen(sp), sp));
             flip_bit(sp, (long)(b->offset + byte), bit);
         }
     assert_int_equal(store_read_brick(s, id, buf, cap), 0);
@@ -253,18 +255,33 @@ static void test_checksums_catch_every_bit(void **state)
                 fail_msg("index bit %ld.%d flipped but the store opened", byte, bit);
             flip_bit(ip, byte, bit);
         }
-    /* and every bit of the replicated part */
+    /* and every bit of the replicated part: a header bit refuses the store,
+     * a payload bit is the brick's CRC mismatch when it is read, named by
+     * file and offset (the store still opens, so a renderer can draw
+     * around the brick) */
     char *cp = strdup(file_path("crc", "coarse.bwd"));
     s = store_open(file_path("crc", ""));
     assert_non_null(s);
     const struct store_brick *root = store_brick(s, 0);
     uint64_t roff = root->offset, rsize = root->size;
+    char want[512];
+    assert_non_null(strstr(store_brick_file(s, 0), "/coarse.bwd"));
+    snprintf(want, sizeof want, "%s: offset %llu: brick 0 (level 0 at 0,0,0): CRC 0x",
+             store_brick_file(s, 0), (unsigned long long)roff);
     store_close(s);
     for (uint64_t byte = 0; byte < 64 + rsize; byte++) {
         long at = (long)(byte < 64 ? byte : roff + byte - 64);
         for (int bit = 0; bit < 8; bit++) {
             flip_bit(cp, at, bit);
-            assert_null(store_open(file_path("crc", "")));
+            struct store *c = store_open(file_path("crc", ""));
+            if (byte < 64) {
+                assert_null(c);
+            } else {
+                assert_non_null(c);
+                assert_int_equal(store_read_brick(c, 0, buf, cap), -BW_ECHECKSUM);
+                assert_memory_equal(bw_errmsg(), want, strlen(want));
+                store_close(c);
+            }
             flip_bit(cp, at, bit);
         }
     }

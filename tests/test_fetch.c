@@ -1,0 +1,363 @@
+/*
+ * test_fetch.c - the fetcher's damaged-brick path, without MPI or a device:
+ * a payload whose CRC fails (read from the local store, or through the
+ * remote callbacks, with and without the prefetch pipeline) is reported in
+ * one stderr line, counted once, never read again, and stood in for by its
+ * nearest intact ancestor (damaged ancestors skipped); a damaged root has
+ * none; a failure that is not damage is passed on, not stood in for.
+ *
+ * The store: demo 48^3 in bricks of 16 (3 levels: 1, 8 and 64 bricks), the
+ * root alone in coarse.bwd, the rest in 3 shards.
+ */
+#define _GNU_SOURCE
+#include <setjmp.h>
+#include <stdarg.h>
+#include <stddef.h>
+#include <stdint.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <cmocka.h>
+
+#include "fetch.h"
+#include "prep.h"
+#include "store.h"
+
+#include <fcntl.h>
+#include <unistd.h>
+
+static char dir[256];
+
+static int setup(void **state)
+{
+    (void)state;
+    char tmp[] = "/tmp/bw_test_fetch_XXXXXX";
+    if (!mkdtemp(tmp))
+        return -1;
+    snprintf(dir, sizeof dir, "%s/s", tmp);
+    struct prep_opts o = {0};
+    o.vol.synthetic = "demo:48";
+    o.out = dir;
+    o.brick = 16;
+    o.shards = 3;
+    o.replicated_max = 1;
+    struct prep_result r;
+    return prep_store(&o, &r) < 0 ? -1 : 0;
+}
+
+static int teardown(void **state)
+{
+    (void)state;
+    char cmd[300];
+    snprintf(cmd, sizeof cmd, "rm -rf '%.*s'", (int)(strlen(dir) - 2), dir);
+    return system(cmd) == 0 ? 0 : -1;
+}
+
+/* Flips bit 3 of byte `at` of brick id's payload on disk (twice restores). */
+static void flip(struct store *s, int64_t id, uint64_t at)
+{
+    const struct store_brick *b = store_brick(s, id);
+    int fd = open(store_brick_file(s, id), O_RDWR);
+    assert_true(fd >= 0);
+    unsigned char c;
+    assert_int_equal(pread(fd, &c, 1, (off_t)(b->offset + at)), 1);
+    c ^= 8;
+    assert_int_equal(pwrite(fd, &c, 1, (off_t)(b->offset + at)), 1);
+    close(fd);
+}
+
+/* stderr into a file between begin and end; end returns its text
+ * (malloc'ed). */
+static int saved_fd = -1;
+static char cap_path[300];
+
+static void capture_begin(void)
+{
+    snprintf(cap_path, sizeof cap_path, "%s.stderr", dir);
+    fflush(stderr);
+    saved_fd = dup(2);
+    int fd = open(cap_path, O_WRONLY | O_CREAT | O_TRUNC, 0644);
+    assert_true(fd >= 0 && saved_fd >= 0);
+    dup2(fd, 2);
+    close(fd);
+}
+
+static char *capture_end(void)
+{
+    fflush(stderr);
+    dup2(saved_fd, 2);
+    close(saved_fd);
+    FILE *f = fopen(cap_path, "r");
+    assert_non_null(f);
+    char *text = calloc(1, 8192);
+    assert_non_null(text);
+    size_t n = fread(text, 1, 8191, f);
+    text[n] = '\0';
+    fclose(f);
+    return text;
+}
+
+static int count_lines(const char *t)
+{
+    int n = 0;
+    for (; *t; t++)
+        n += *t == '\n';
+    return n;
+}
+
+/* The line fetch.h promises for brick id, up to the CRCs' source. */
+static void expect_line(const char *text, struct store *s, int64_t id, const char *how,
+                        const char *what)
+{
+    const struct store_brick *b = store_brick(s, id);
+    char want[1024];
+    snprintf(want, sizeof want, "[rank 0] corrupt brick %lld level %d (%d,%d,%d): %s offset %llu: "
+             "expected CRC 0x%08x, got 0x", (long long)id, b->level, b->g[0], b->g[1], b->g[2],
+             store_brick_file(s, id), (unsigned long long)b->offset, b->crc);
+    const char *at = strstr(text, want);
+    if (!at)
+        fail_msg("no line starting '%s' in:\n%s", want, text);
+    const char *eol = strchr(at, '\n');
+    char tail[256];
+    snprintf(tail, sizeof tail, " (%s); %s", how, what);
+    assert_non_null(eol);
+    assert_true((size_t)(eol - at) > strlen(tail));
+    assert_memory_equal(eol - strlen(tail), tail, strlen(tail));
+}
+
+/* A finest brick in a shard whose parent lies in a shard too. */
+static int64_t finest_brick(struct store *s, int k)
+{
+    const struct oct_layout *lay = store_layout(s);
+    const struct oct_level *lv = &lay->level[lay->nlevels - 1];
+    for (int64_t i = 0; i < lv->count; i++) {
+        int64_t id = lv->first + i;
+        if (store_brick(s, id)->shard >= 0 && k-- == 0)
+            return id;
+    }
+    fail_msg("no finest brick %d", k);
+    return -1;
+}
+
+static void test_local_damage_stands_in_from_ancestors(void **state)
+{
+    (void)state;
+    struct store *s = store_open(dir);
+    assert_non_null(s);
+    const struct oct_layout *lay = store_layout(s);
+    assert_int_equal(lay->nlevels, 3);
+    int64_t a = finest_brick(s, 5), b = finest_brick(s, 40);
+    int64_t pa = oct_parent(lay, a), pb = oct_parent(lay, b);
+    assert_true(pa != pb && store_brick(s, pa)->shard >= 0);
+    assert_int_equal(oct_parent(lay, pa), 0);
+    /* a and its parent damaged: a stands in from the root; b from its
+     * parent */
+    flip(s, a, 17);
+    flip(s, pa, 3);
+    flip(s, b, store_brick(s, b)->size - 1);
+    struct fetcher *f = fetcher_create(s, 16u << 20, NULL);
+    assert_non_null(f);
+    struct brick_source src;
+    fetcher_source(f, &src);
+    assert_non_null(src.stand_in);
+    int64_t anc = -5;
+
+    capture_begin();
+    const void *p = src.acquire(src.ctx, a);
+    char *text = capture_end();
+    assert_null(p);
+    assert_int_equal(src.stand_in(src.ctx, a, &anc), 0);
+    assert_int_equal(anc, 0);
+    /* the parent was found damaged while looking, and reported first */
+    assert_int_equal(count_lines(text), 2);
+    expect_line(text, s, pa, "local read", "drawn from ancestor 0 level 0");
+    expect_line(text, s, a, "local read", "drawn from ancestor 0 level 0");
+    assert_true(strstr(text, "brick 0 level") == NULL);
+    free(text);
+
+    capture_begin();
+    assert_null(src.acquire(src.ctx, b));
+    text = capture_end();
+    assert_int_equal(src.stand_in(src.ctx, b, &anc), 0);
+    assert_int_equal(anc, pb);
+    char what[64];
+    snprintf(what, sizeof what, "drawn from ancestor %lld level 1", (long long)pb);
+    assert_int_equal(count_lines(text), 1);
+    expect_line(text, s, b, "local read", what);
+    free(text);
+
+    /* found once: asking again reads nothing and says nothing */
+    struct fetch_stats st0, st1;
+    fetcher_get_stats(f, &st0);
+    assert_int_equal(st0.corrupt_bricks, 3);
+    capture_begin();
+    for (int k = 0; k < 3; k++) {
+        assert_null(src.acquire(src.ctx, a));
+        assert_null(src.acquire(src.ctx, b));
+        assert_null(src.acquire(src.ctx, pa));
+    }
+    text = capture_end();
+    assert_string_equal(text, "");
+    free(text);
+    fetcher_get_stats(f, &st1);
+    assert_int_equal(st1.corrupt_bricks, 3);
+    assert_int_equal(st1.local_reads, st0.local_reads);
+    assert_int_equal(src.stand_in(src.ctx, pa, &anc), 0);
+    assert_int_equal(anc, 0);
+    /* the stand-ins themselves are there, intact */
+    assert_non_null(src.acquire(src.ctx, pb));
+    src.release(src.ctx, pb);
+    /* an intact brick is not damaged: stand_in refuses it */
+    int64_t ok = finest_brick(s, 20);
+    assert_non_null(src.acquire(src.ctx, ok));
+    src.release(src.ctx, ok);
+    assert_int_equal(src.stand_in(src.ctx, ok, &anc), -BW_EIO);
+    fetcher_destroy(f);
+    flip(s, a, 17);
+    flip(s, pa, 3);
+    flip(s, b, store_brick(s, b)->size - 1);
+    store_close(s);
+}
+
+static void test_damaged_root_has_no_stand_in(void **state)
+{
+    (void)state;
+    struct store *s = store_open(dir);
+    assert_non_null(s);   /* a damaged coarse brick does not stop the open */
+    flip(s, 0, 100);
+    store_close(s);
+    assert_non_null(s = store_open(dir));
+    const struct oct_layout *lay = store_layout(s);
+    int64_t c = lay->level[1].first + 3;
+    flip(s, c, 0);
+    struct fetcher *f = fetcher_create(s, 16u << 20, NULL);
+    struct brick_source src;
+    fetcher_source(f, &src);
+    int64_t anc = 5;
+    capture_begin();
+    assert_null(src.acquire(src.ctx, c));
+    char *text = capture_end();
+    assert_int_equal(src.stand_in(src.ctx, c, &anc), 0);
+    assert_int_equal(anc, -1);
+    assert_int_equal(src.stand_in(src.ctx, 0, &anc), 0);
+    assert_int_equal(anc, -1);
+    assert_int_equal(count_lines(text), 2);
+    expect_line(text, s, 0, "local read", "no intact ancestor: drawn empty");
+    expect_line(text, s, c, "local read", "no intact ancestor: drawn empty");
+    assert_non_null(strstr(text, "/coarse.bwd offset "));
+    free(text);
+    struct fetch_stats st;
+    fetcher_get_stats(f, &st);
+    assert_int_equal(st.corrupt_bricks, 2);
+    fetcher_destroy(f);
+    flip(s, c, 0);
+    flip(s, 0, 100);
+    store_close(s);
+}
+
+/* ---- the remote side: shard 1 is another rank's, its bytes copied from
+ * the mapped file (a Get), or failing with fail_code ---- */
+struct fake { struct store *s; int fail_code; int gets; };
+
+static int fake_owns(void *ctx, int shard) { (void)ctx; return shard != 1; }
+
+static int fake_start(void *ctx, int64_t id, void *buf, size_t n)
+{
+    struct fake *fk = ctx;
+    const struct store_brick *b = store_brick(fk->s, id);
+    const void *base;
+    size_t len;
+    if (fk->fail_code)
+        return bw_error(fk->fail_code, "fake Get of brick %lld failed", (long long)id);
+    assert_int_equal(store_map_shard(fk->s, b->shard, &base, &len), 0);
+    assert_true(b->offset + n <= len);
+    memcpy(buf, (const char *)base + b->offset, n);
+    fk->gets++;
+    return 0;
+}
+
+static int fake_wait(void *ctx, int handle) { (void)ctx; return handle >= 0 ? 0 : -BW_EMPI; }
+
+static void test_remote_damage(void **state)
+{
+    (void)state;
+    struct store *s = store_open(dir);
+    struct store *raw = store_open(dir);
+    assert_non_null(s);
+    assert_non_null(raw);
+    const struct oct_layout *lay = store_layout(s);
+    /* two remote (shard 1) finest bricks with intact parents */
+    int64_t ids[2], n = 0;
+    const struct oct_level *lv = &lay->level[lay->nlevels - 1];
+    for (int64_t i = 0; i < lv->count && n < 2; i++) {
+        int64_t id = lv->first + i;
+        if (store_brick(s, id)->shard == 1 && (n == 0 || oct_parent(lay, id) != oct_parent(lay, ids[0])))
+            ids[n++] = id;
+    }
+    assert_int_equal(n, 2);
+    flip(s, ids[0], 9);
+    flip(s, ids[1], 1000);
+    struct fake fk = {raw, 0, 0};
+    struct fetch_remote rem = {.ctx = &fk, .owns_shard = fake_owns, .start = fake_start,
+                               .wait = fake_wait};
+    struct fetcher *f = fetcher_create(s, 16u << 20, &rem);
+    struct brick_source src;
+    fetcher_source(f, &src);
+    char what[2][64];
+    for (int k = 0; k < 2; k++)
+        snprintf(what[k], sizeof what[k], "drawn from ancestor %lld level 1",
+                 (long long)oct_parent(lay, ids[k]));
+    /* ids[0] through the prefetch pipeline, ids[1] by acquire alone */
+    capture_begin();
+    src.prefetch(src.ctx, ids, 1);
+    assert_null(src.acquire(src.ctx, ids[0]));
+    assert_null(src.acquire(src.ctx, ids[1]));
+    char *text = capture_end();
+    assert_int_equal(count_lines(text), 2);
+    expect_line(text, s, ids[0], "MPI Get", what[0]);
+    expect_line(text, s, ids[1], "MPI Get", what[1]);
+    free(text);
+    int64_t anc;
+    for (int k = 0; k < 2; k++) {
+        assert_int_equal(src.stand_in(src.ctx, ids[k], &anc), 0);
+        assert_int_equal(anc, oct_parent(lay, ids[k]));
+    }
+    /* prefetching a known damaged brick starts no Get */
+    int gets = fk.gets;
+    src.prefetch(src.ctx, ids, 2);
+    assert_null(src.acquire(src.ctx, ids[0]));
+    assert_int_equal(fk.gets, gets);
+    struct fetch_stats st;
+    fetcher_get_stats(f, &st);
+    assert_int_equal(st.corrupt_bricks, 2);
+    /* a Get that fails is an error, not damage */
+    fk.fail_code = BW_EMPI;
+    int64_t other = -1;
+    for (int64_t i = 0; i < lv->count; i++) {
+        int64_t id = lv->first + i;
+        if (store_brick(s, id)->shard == 1 && id != ids[0] && id != ids[1]) {
+            other = id;
+            break;
+        }
+    }
+    assert_null(src.acquire(src.ctx, other));
+    assert_int_equal(src.stand_in(src.ctx, other, &anc), -BW_EMPI);
+    assert_non_null(strstr(bw_errmsg(), "fake Get"));
+    fetcher_get_stats(f, &st);
+    assert_int_equal(st.corrupt_bricks, 2);
+    fetcher_destroy(f);
+    flip(s, ids[0], 9);
+    flip(s, ids[1], 1000);
+    store_close(raw);
+    store_close(s);
+}
+
+int main(void)
+{
+    const struct CMUnitTest tests[] = {
+        cmocka_unit_test(test_local_damage_stands_in_from_ancestors),
+        cmocka_unit_test(test_damaged_root_has_no_stand_in),
+        cmocka_unit_test(test_remote_damage),
+    };
+    return cmocka_run_group_tests(tests, setup, teardown);
+}

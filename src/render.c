@@ -7,6 +7,9 @@
 #include <stdlib.h>
 #include <string.h>
 
+/* Launches queued at most while a stop hook is set (renderer_set_abort). */
+#define STOP_QUEUE 8
+
 struct renderer {
     struct store *s;
     struct render_opts o;
@@ -342,6 +345,10 @@ static int draw_list(struct renderer *r, const struct view *v, int lod, int64_t 
         if ((rc = bwcl_draw(r->cl, db, &p)) < 0)
             return rc;
         st->bricks_drawn++;
+        /* with a stop hook, at most STOP_QUEUE launches wait in the queue,
+         * so a stop lands within that many brick launches */
+        if (r->stop && st->bricks_drawn % STOP_QUEUE == 0 && (rc = bwcl_finish(r->cl)) < 0)
+            return rc;
         if (r->src.poll)
             r->src.poll(r->src.ctx);
     }

@@ -248,7 +248,7 @@ def latency(mode, n, csvout, cmd):
         frame += 1
         while True:
             a = s.ask({'stats': True})
-            if a['frame'] >= frame or (a['frame'] == frame - 1 and False):
+            if a['frame'] >= frame:   # pass 0 (at least) of the new picture published
                 break
         rows.append((i, time.time() - t0))
         wait_frame(s, frame)

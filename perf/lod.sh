@@ -40,9 +40,12 @@ J
 CAM=orbit:azimuth=30,elevation=20,distance=1.5
 TF=rainbow
 # --frames 360 --max-frames 2: frame 1 is 1 degree on, warm caches
-R="--store $store --camera $CAM --tf $TF --frames 360 --max-frames 2 --quiet --exr"
+# budgets above the finest cut's bytes (LOD_RAM, LOD_DEV), so that T alone
+# decides the cut (a smaller budget coarsens the cut: tests/test_lod.c)
+RAM=${LOD_RAM:-3G}; DEV=${LOD_DEV:-3G}
+R="--store $store --camera $CAM --tf $TF --frames 360 --max-frames 2 --quiet --exr --ram-mem $RAM --device-mem $DEV"
 
-echo "experiment,wall,ranks,lod_error,frame_s,bricks_drawn,bytes_fetched,deepest_level,psnr_vs_finest,psnr_vs_ref,median_latency_s" > "$out"
+echo "experiment,wall,ranks,lod_error,frame_s,bricks_drawn,bytes_fetched,deepest_level,lod_coarsened,psnr_vs_finest,psnr_vs_ref,median_latency_s" > "$out"
 psnr() { "$BUILD/brickwall-compare" "$1" "$2" | awk '/^TOTAL/ {for (i = 1; i <= NF; i++) if ($i ~ /^psnr=/) {sub("psnr=", "", $i); print $i}}'; }
 run_wall() {  # name spec ranks
   name=$1; spec=$2; np=$3
@@ -59,9 +62,9 @@ run_wall() {  # name spec ranks
       "$BUILD/brickwall-render" $R --wall "$spec" --lod-error "$T" --out "$o" --stats "$o.csv"
     fi
     # frame 0 (cold): bytes; frame 1 (warm): time (slowest rank), bricks
-    vals=$(sh tools/csvcol.sh "$o.csv" frame frame_s bricks_drawn remote_bytes disk_bytes levels |
-      awk -F, '$1 == 0 { b += $4 + $5 } $1 == 1 { if ($2 > t) t = $2; n += $3; if ($6 > l) l = $6 }
-               END { printf "%.3f,%d,%d,%d", t, n, b, l }')
+    vals=$(sh tools/csvcol.sh "$o.csv" frame frame_s bricks_drawn remote_bytes disk_bytes levels lod_coarsened |
+      awk -F, '$1 == 0 { b += $4 + $5 } $1 == 1 { if ($2 > t) t = $2; n += $3; if ($6 > l) l = $6; c = $7 }
+               END { printf "%.3f,%d,%.0f,%d,%d", t, n, b, l, c }')
     mkdir -p "$o/f1"
     for f in "$o"/tile_*_00001.exr; do cp "$f" "$o/f1/$(basename "$f" | sed 's/_00001/_00000/')"; done
     pf=inf; pr=
@@ -86,6 +89,6 @@ for np in 1 4; do
   timeout 900 "$PY" tests/lib/ctlclient.py latency tcp "$NCMD" "$WORK/lat_$np.csv" -- $L --control tcp:127.0.0.1:0 > "$WORK/lat_$np.log" 2>&1
   tail -n +2 "$WORK/lat_$np.csv" | sed "s/^/ranks_$np,/" >> "$lat"
   med=$(tail -n +2 "$WORK/lat_$np.csv" | cut -d, -f2 | sort -g | awk '{v[NR] = $1} END {print v[int((NR + 1) / 2)]}')
-  echo "latency,2x2,$np,1,,,,,,,$med" >> "$out"
+  echo "latency,2x2,$np,1,,,,,,,,$med" >> "$out"
 done
 cat "$out"

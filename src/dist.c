@@ -151,7 +151,7 @@ struct notify_batch {
     int n;
     MPI_Request req[];
 };
-static struct notify_batch *notify_head;   /* rank 0's main thread only */
+static struct notify_batch *notify_head;   /* rank 0's; under mpi_lock */
 
 /* Frees the batches whose sends completed; under the lock.  A batch whose
  * test failed stays (MPI may still read its seq). */
@@ -304,9 +304,9 @@ int dist_finalize(void)
     int e1 = ctl != MPI_COMM_NULL ? MPI_Comm_free(&ctl) : MPI_SUCCESS;
     int e2 = MPI_Finalize();
     UNLOCK();
+    /* no MPI_Error_string after MPI_Finalize (MPI-3): codes only */
     if (e1 != MPI_SUCCESS)
-        return mpi_fail(e1, "MPI_Comm_free");
-    /* no MPI_Error_string after MPI_Finalize (MPI-3) */
+        return bw_error(BW_EMPI, "MPI_Comm_free failed (code %d)", e1);
     return e2 == MPI_SUCCESS ? 0 : bw_error(BW_EMPI, "MPI_Finalize failed (code %d)", e2);
 }
 
@@ -384,12 +384,6 @@ int dist_max(double v, double *out)
     }
     *out = m;
     return 0;
-}
-
-double dist_max_double(double v)
-{
-    double m = v;
-    return dist_max(v, &m) < 0 ? v : m;
 }
 
 /* Broadcast from rank 0 of n bytes at p, in pieces. */

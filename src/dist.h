@@ -54,10 +54,6 @@ int dist_barrier(void);
 int dist_any(int v, int *out);
 /* Collective maximum of v over the ranks into *out (untouched on failure). */
 int dist_max(double v, double *out);
-/* Deprecated: dist_max(v, &m) ? v : m.  Returns v on failure (with the
- * message recorded), which callers cannot tell from success; kept only until
- * render_main.c moves to dist_max. */
-double dist_max_double(double v);
 
 /* Collective broadcast of rank 0's buffer.  Rank 0 passes its buffer *buf
  * of *len bytes (len 0 allowed, *buf may then be NULL) and keeps it.  Every

@@ -5,6 +5,7 @@
 #ifndef IMAGE_H
 #define IMAGE_H
 
+#include <stddef.h>
 #include <stdint.h>
 
 struct image {
@@ -29,6 +30,12 @@ void image_to_rgba8(const struct image *im, const float bg[3], uint8_t *out);
 /* Writes an 8-bit RGBA buffer (w*h*4 bytes, row 0 at the top) as a PNG,
  * atomically.  0 or -BW_EIO / -BW_EARG with message. */
 int image_write_png_rgba8(const uint8_t *px, int w, int h, const char *path);
+/* Encodes an 8-bit RGBA buffer (w*h*4 bytes) as PNG in memory, like
+ * image_write_png_rgba8: *out is malloc'd (the caller frees it), *len
+ * bytes.  0, or -BW_EARG / -BW_ENOMEM / -BW_EIO with message and *out =
+ * NULL. */
+int image_png_rgba8_encode(const uint8_t *px, int w, int h, unsigned char **out,
+                           size_t *len);
 /* Writes im as half-float premultiplied RGBA EXR (OpenEXRCore): one
  * scanline part, ZIP compression, data window (0,0)-(w-1,h-1), no
  * background.  Atomic like image_write_png.  0 or -BW_EIO with message. */

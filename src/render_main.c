@@ -16,8 +16,11 @@
 #include "control.h"
 #include "dist.h"
 #include "fetch.h"
+#include "histo.h"
+#include "http.h"
 #include "image.h"
 #include "path.h"
+#include "preview.h"
 #include "render.h"
 #include "scene.h"
 #include "stats.h"
@@ -39,11 +42,13 @@ struct args {
     double sampling, ert, lod_error, frame_budget_ms;
     int progressive, motion_scale;
     struct render_clip clip;
-    const char *control, *path;
+    const char *control, *path, *http;
+    int live;                /* --control or --http: the live session */
     size_t device_mem, ram_mem;
     enum bwcl_bricks bricks;
     float bg[3];
     int empty_skip;
+    int classify, jitter;
 };
 
 static void usage(FILE *f)
@@ -68,6 +73,8 @@ static void usage(FILE *f)
         "                       DIR/tile_c{col}_r{row}_{frame:05d}_p{pass}.png\n"
         "  --control SPEC       live steering: JSON command lines on 'stdin' or\n"
         "                       'tcp:[ADDR:]PORT' (127.0.0.1 unless ADDR), one answer each\n"
+        "  --http [ADDR:]PORT   live steering from a browser: the control room page and its\n"
+        "                       JSON API on rank 0 (127.0.0.1 unless ADDR; port 0 picks one)\n"
         "  --motion-scale S     after a camera command draw pass 0 at 1/S of the pixel\n"
         "                       density: 1, 2 or 4 (default 2)\n"
         "  --frame-budget MS    stop refining at the last pass predicted to fit in MS\n"
@@ -75,6 +82,10 @@ static void usage(FILE *f)
         "  --clip-box X0,Y0,Z0,X1,Y1,Z1  draw only inside this box (world units)\n"
         "  --clip-plane NX,NY,NZ,D       draw only where NX*x+NY*y+NZ*z+D >= 0 (up to 6)\n"
         "  --sampling F         samples per voxel of the level drawn (default 1)\n"
+        "  --classify M         post: the TF at each sample (default); pre: pre-integrated\n"
+        "                       over each segment between samples (catches thin features)\n"
+        "  --jitter             offset each pixel's samples by a fixed fraction of a step\n"
+        "                       (turns wood-grain rings into noise)\n"
         "  --ert A              early ray termination opacity (default 1 - q/2 for the\n"
         "                       finest output quantum q: 8-bit PNG 0.99804, 16-bit PNG\n"
         "                       0.9999924, with --exr 0.99976; 1 = off)\n"
@@ -101,7 +112,8 @@ static int parse_args(int argc, char **argv, struct args *a)
     enum { O_STORE = 256, O_WALL, O_CAMERA, O_TF, O_OUT, O_FRAMES, O_LEVEL, O_SAMPLING,
            O_ERT, O_MAXF, O_DEVICE, O_DBRICKS, O_DMEM, O_RMEM, O_SHARDDIR, O_PNG16, O_EXR,
            O_MOSAIC, O_BEZELS, O_BG, O_STATS, O_LOGDIR, O_RESCALE, O_NOSKIP, O_QUIET,
-           O_LOD, O_PROG, O_CLIPBOX, O_CLIPPLANE, O_CONTROL, O_MOTION, O_FBUDGET, O_PATH };
+           O_LOD, O_PROG, O_CLIPBOX, O_CLIPPLANE, O_CONTROL, O_MOTION, O_FBUDGET, O_PATH,
+           O_HTTP, O_CLASSIFY, O_JITTER };
     static const struct option opts[] = {
         {"store", 1, 0, O_STORE}, {"wall", 1, 0, O_WALL}, {"camera", 1, 0, O_CAMERA},
         {"tf", 1, 0, O_TF}, {"out", 1, 0, O_OUT}, {"frames", 1, 0, O_FRAMES}, {"max-frames", 1, 0, O_MAXF},
@@ -115,7 +127,8 @@ static int parse_args(int argc, char **argv, struct args *a)
         {"quiet", 0, 0, O_QUIET}, {"lod-error", 1, 0, O_LOD}, {"progressive", 0, 0, O_PROG},
         {"clip-box", 1, 0, O_CLIPBOX}, {"clip-plane", 1, 0, O_CLIPPLANE},
         {"control", 1, 0, O_CONTROL}, {"motion-scale", 1, 0, O_MOTION},
-        {"frame-budget", 1, 0, O_FBUDGET}, {"path", 1, 0, O_PATH},
+        {"frame-budget", 1, 0, O_FBUDGET}, {"path", 1, 0, O_PATH}, {"http", 1, 0, O_HTTP},
+        {"classify", 1, 0, O_CLASSIFY}, {"jitter", 0, 0, O_JITTER},
         {"help", 0, 0, 'h'}, {0, 0, 0, 0}};
     memset(a, 0, sizeof *a);
     a->wall = "desktop";
@@ -216,6 +229,7 @@ static int parse_args(int argc, char **argv, struct args *a)
                                 optarg);
             a->control = optarg;
             break;
+        case O_HTTP: a->http = optarg; break;
         case O_MOTION:
             if (strcmp(optarg, "1") && strcmp(optarg, "2") && strcmp(optarg, "4"))
                 return bw_error(BW_EARG, "--motion-scale: bad value '%s' (1, 2 or 4)", optarg);
@@ -226,6 +240,12 @@ static int parse_args(int argc, char **argv, struct args *a)
                 return bw_error(BW_EARG, "--frame-budget: bad value '%s' (1..1e7 ms)", optarg);
             break;
         case O_PATH: a->path = optarg; break;
+        case O_CLASSIFY:
+            if (!strcmp(optarg, "post")) a->classify = BW_CLASSIFY_POST;
+            else if (!strcmp(optarg, "pre")) a->classify = BW_CLASSIFY_PRE;
+            else return bw_error(BW_EARG, "--classify: bad value '%s' (pre or post)", optarg);
+            break;
+        case O_JITTER: a->jitter = 1; break;
         case O_CLIPBOX: {
             double b[6];
             if (args_doubles(optarg, 6, b) < 0 || !(b[0] < b[3] && b[1] < b[4] && b[2] < b[5]))
@@ -257,6 +277,7 @@ static int parse_args(int argc, char **argv, struct args *a)
         return bw_error(BW_EARG, "unexpected argument '%s' (see --help)", argv[optind]);
     if (a->ert < 0)
         a->ert = render_default_ert(a->png16, a->exr);
+    a->live = a->control || a->http;
     if (!a->store)
         return bw_error(BW_EARG, "--store is required (see --help)");
     if (!a->out)
@@ -328,7 +349,14 @@ struct job {
     struct fetcher *fetch;
     struct dist_mem *mem;
     struct renderer *r;
+    /* Tile memory: a batch frame drawn in one pass (no --progressive,
+     * --frame-budget or --control) renders every tile into the one float
+     * image `work` and writes it at once, keeping only an 8-bit copy per
+     * own tile when there is a mosaic (rgba8); otherwise each own tile has
+     * its float image in `tiles` until the pass is published. */
     struct image **tiles;    /* per tile index; only this rank's are allocated */
+    struct image *work;
+    uint8_t **rgba8;         /* per own tile, with --mosaic in batch mode */
     struct image *coarse;    /* the pass drawn at 1/motion_scale density */
     uint8_t **shown;         /* per own tile: 8-bit RGBA of the last whole pass */
     uint8_t *mosaic;         /* rank 0: 8-bit RGBA of the whole wall */
@@ -356,7 +384,13 @@ struct job {
     int eof;                 /* rank 0: the control input ended */
     char **queue;            /* rank 0: lines read, not yet handed out */
     size_t *queue_len;
+    struct http_req **queue_req;  /* the HTTP request of each line; NULL: console */
     int nqueue, cap_queue;
+    /* --http: the control room (rank 0) and the preview (every rank) */
+    struct http_server *http;
+    struct preview pv;
+    uint8_t *pv_img;         /* rank 0: the preview picture */
+    uint8_t *pv_block;       /* one tile's block */
 };
 
 static int open_job(struct job *j)
@@ -408,7 +442,7 @@ static int setup_render(struct job *j)
     struct brick_source src;
     fetcher_source(j->fetch, &src);
     struct render_opts ro = {a->level, a->sampling, a->ert, a->device_mem, a->bricks,
-                             a->device, a->empty_skip};
+                             a->device, a->empty_skip, a->classify, a->jitter, 0};
     if (!(j->r = renderer_create(j->s, &ro, &src)))
         return -1;
     renderer_set_clip(j->r, &a->clip);
@@ -562,7 +596,7 @@ static int render_pass(struct job *j, int frame, const struct view *v, int pass,
         int col = t % w->cols, row = t / w->cols;
         int64_t x0, y0;
         wall_tile_origin(w, col, row, &x0, &y0);
-        struct image *im = j->tiles[t];
+        struct image *im = j->tiles[t] ? j->tiles[t] : j->work;
         if (pass < 0) {
             rc = renderer_tile(j->r, v, x0, y0, im, &st);
         } else if (step > 1) {
@@ -586,6 +620,8 @@ static int render_pass(struct job *j, int frame, const struct view *v, int pass,
         double tw = bw_now();
         if (!defer && (rc = write_tile(j, im, col, row, frame, pass, final)) < 0)
             return rc;
+        if (j->rgba8 && final)
+            image_to_rgba8(im, a->bg, j->rgba8[t]);
         write_s += bw_now() - tw;
         /* a progress line for long frames (rank 0's tiles stand for all) */
         double el = bw_now() - t0;
@@ -697,6 +733,8 @@ static int render_frame(struct job *j, int frame)
         return rc;
     int last = j->cut.deepest;
     int all = j->a.progressive || j->a.frame_budget_ms > 0;
+    if (!all)   /* the last pass only: each tile written as it is done */
+        return render_pass(j, frame, &v, last, 1, 1, 0);
     double t0 = bw_now();
     for (int p = all ? 0 : last; p <= last; p++) {
         double tp = bw_now();
@@ -732,7 +770,9 @@ static int write_mosaic(struct job *j, int frame)
         return bw_error(BW_ENOMEM, "--mosaic: no memory for a tile");
     for (int t = 0; t < ntiles && rc == 0; t++) {
         int owner = dist_tile_owner(t, j->size);
-        if (owner == j->rank)
+        if (owner == j->rank && j->rgba8)
+            memcpy(px, j->rgba8[t], tile_bytes);
+        else if (owner == j->rank)
             image_to_rgba8(j->tiles[t], j->a.bg, px);
         if (j->rank != 0 && owner == j->rank)
             rc = dist_send_bytes(0, t, px, tile_bytes);
@@ -765,23 +805,32 @@ static int write_mosaic(struct job *j, int frame)
  * control channel (lines queue up for the next sync; only a command that
  * changes the picture stops the pass) and notifies the others, which check
  * for the notice. */
-static int queue_line(struct job *j, char *line, size_t len)
+static int queue_line(struct job *j, char *line, size_t len, struct http_req *req)
 {
     if (j->nqueue == j->cap_queue) {
         int cap = j->cap_queue ? 2 * j->cap_queue : 16;
         char **q = realloc(j->queue, sizeof *q * (size_t)cap);
         size_t *ql = q ? realloc(j->queue_len, sizeof *ql * (size_t)cap) : NULL;
+        struct http_req **qr = ql ? realloc(j->queue_req, sizeof *qr * (size_t)cap) : NULL;
         if (q)
             j->queue = q;
-        if (!q || !ql) {
+        if (ql)
+            j->queue_len = ql;
+        if (!q || !ql || !qr) {
             free(line);
+            if (req) {
+                char ans[CONTROL_ANSWER_MAX];
+                control_answer_error("no memory for a command queue", ans, sizeof ans);
+                http_answer(j->http, req, ans);
+            }
             return bw_error(BW_ENOMEM, "control: no memory for a command queue");
         }
-        j->queue_len = ql;
+        j->queue_req = qr;
         j->cap_queue = cap;
     }
     j->queue[j->nqueue] = line;
     j->queue_len[j->nqueue] = len;
+    j->queue_req[j->nqueue] = req;
     j->nqueue++;
     return 0;
 }
@@ -799,22 +848,22 @@ static int line_redraws(const char *line, size_t len)
     return k != CONTROL_SNAPSHOT && k != CONTROL_RECORD && k != CONTROL_STATS;
 }
 
-/* Reads what the channel holds now (timeout_ms: how long to wait for the
- * first line); returns 1 when a line that redraws arrived. */
-static int read_channel(struct job *j, int timeout_ms)
+/* Queues what the console holds now (timeout_ms: how long to wait for the
+ * first line); returns the lines queued, *redraw |= 1 when one redraws. */
+static int read_console(struct job *j, int timeout_ms, int *redraw)
 {
-    int redraw = 0;
+    int n = 0;
     for (;;) {
         char *line = NULL;
         size_t len = 0;
         int rc = control_poll(j->chan, timeout_ms, &line, &len);
         timeout_ms = 0;
         if (rc == CONTROL_LINE) {
-            redraw |= line_redraws(line, len);
-            if (queue_line(j, line, len) < 0)
+            *redraw |= line_redraws(line, len);
+            if (queue_line(j, line, len, NULL) < 0)
                 break;
         } else if (rc == CONTROL_OVERLONG) {
-            if (queue_line(j, NULL, len) < 0)   /* answered as an error */
+            if (queue_line(j, NULL, len, NULL) < 0)   /* answered as an error */
                 break;
         } else if (rc == CONTROL_EOF || rc < 0) {
             j->eof = 1;
@@ -822,6 +871,47 @@ static int read_channel(struct job *j, int timeout_ms)
         } else {
             break;
         }
+        n++;
+    }
+    return n;
+}
+
+/* The same for the lines of the control room's requests (--http). */
+static int read_http(struct job *j, int timeout_ms, int *redraw)
+{
+    int n = 0;
+    for (;;) {
+        char *line;
+        size_t len;
+        struct http_req *req;
+        int rc = http_take(j->http, timeout_ms, &line, &len, &req);
+        timeout_ms = 0;
+        if (rc == 0)
+            break;
+        if (rc == CONTROL_LINE)
+            *redraw |= line_redraws(line, len);
+        if (queue_line(j, line, len, req) < 0)
+            break;
+        n++;
+    }
+    return n;
+}
+
+/* Reads what the console and the control room hold now (timeout_ms: how
+ * long to wait for the first line, < 0 without limit); returns 1 when a
+ * line that redraws arrived.  Waiting on both, the console is polled in
+ * slices of 10 ms. */
+static int read_channel(struct job *j, int timeout_ms)
+{
+    int redraw = 0, got = 0;
+    for (;;) {
+        int console = j->chan && !j->eof;
+        if (console)
+            got += read_console(j, j->http && timeout_ms < 0 ? 10 : timeout_ms, &redraw);
+        if (j->http)
+            got += read_http(j, console || j->eof ? 0 : timeout_ms, &redraw);
+        if (got || timeout_ms >= 0 || j->eof || !(console || j->http))
+            break;
     }
     return redraw;
 }
@@ -830,7 +920,7 @@ static int stop_hook(void *ctx)
 {
     struct job *j = ctx;
     if (j->rank == 0) {
-        if (!j->chan || j->eof)
+        if ((!j->chan && !j->http) || j->eof)
             return 0;
         if (read_channel(j, 0)) {
             j->notified++;
@@ -919,6 +1009,105 @@ static int keep_shown(struct job *j)
         image_to_rgba8(j->tiles[t], j->a.bg, j->shown[t]);
     }
     return 0;
+}
+
+/* ---- the control room (--http) ---- */
+
+#define PREVIEW_MAX_W 1024
+
+/* The preview's geometry and buffers (every rank: its tiles' blocks; rank
+ * 0: the picture). */
+static int open_preview(struct job *j)
+{
+    const struct wall *w = &j->sc.wall;
+    size_t most = 0;
+    int rc = preview_init(&j->pv, wall_canvas_w(w), wall_canvas_h(w), PREVIEW_MAX_W);
+    if (rc < 0)
+        return rc;
+    for (int t = 0; t < w->cols * w->rows; t++) {
+        int64_t x0, y0;
+        int bx, by, bw, bh;
+        wall_tile_origin(w, t % w->cols, t / w->cols, &x0, &y0);
+        preview_block(&j->pv, x0, y0, w->tile_w, w->tile_h, &bx, &by, &bw, &bh);
+        most = (size_t)bw * (size_t)bh > most ? (size_t)bw * (size_t)bh : most;
+    }
+    if (!(j->pv_block = malloc(most * 4 + 4)) ||
+        (j->rank == 0 && !(j->pv_img = malloc((size_t)j->pv.w * (size_t)j->pv.h * 4))))
+        return bw_error(BW_ENOMEM, "--http: no memory for a %dx%d preview", j->pv.w, j->pv.h);
+    if (j->rank == 0)
+        preview_clear(&j->pv, j->pv_img);
+    return 0;
+}
+
+/* Rank 0: the control room, told what its page shows first (the canvas and
+ * preview sizes, the TF and settings the session starts with, the
+ * histogram).  NULL with the message recorded. */
+static struct http_server *open_http(struct job *j)
+{
+    const struct wall *w = &j->sc.wall;
+    struct http_server *srv = NULL;
+    struct histo h;
+    struct control_cmd c = {.kind = CONTROL_TF};
+    char *hist = NULL, *tf = NULL, *info = NULL;
+    size_t tlen = 0;
+    c.tf = j->sc.tf;   /* borrowed: encoded, never freed here */
+    if (histo_store(j->s, -1, &h) < 0 || histo_json(&h, &hist) < 0 ||
+        control_cmd_encode(&c, &tf, &tlen) < 0)
+        goto out;
+    size_t cap = tlen + 512;
+    if (!(info = malloc(cap))) {
+        bw_error(BW_ENOMEM, "--http: no memory");
+        goto out;
+    }
+    /* tf holds {"tf":MAP}; the page wants MAP */
+    snprintf(info, cap, "{\"canvas\":[%lld,%lld],\"preview\":[%d,%d],\"tiles\":[%d,%d],"
+             "\"tile_px\":[%d,%d],\"mullion_px\":[%d,%d],\"ranks\":%d,\"sampling\":%.17g,"
+             "\"lod_error\":%.17g,\"tf\":%.*s}", (long long)wall_canvas_w(w),
+             (long long)wall_canvas_h(w), j->pv.w, j->pv.h, w->cols, w->rows, w->tile_w,
+             w->tile_h, w->mullion_x, w->mullion_y, j->size, j->a.sampling, j->a.lod_error,
+             (int)(tlen - 7), tf + 6);
+    srv = http_open(j->a.http, info, hist);
+out:
+    free(hist);
+    free(tf);
+    free(info);
+    return srv;
+}
+
+/* After a pass is published (keep_shown): every rank cuts the preview
+ * blocks of its tiles and sends them to rank 0, which pastes them in and
+ * hands the picture and the pass's event to the control room.
+ * Collective. */
+static int publish_preview(struct job *j, int frame, int pass)
+{
+    const struct wall *w = &j->sc.wall;
+    int rc = 0;
+    for (int t = 0; t < w->cols * w->rows && rc == 0; t++) {
+        int owner = dist_tile_owner(t, j->size);
+        int64_t x0, y0;
+        int bx, by, bw, bh;
+        if (owner != j->rank && j->rank != 0)
+            continue;
+        wall_tile_origin(w, t % w->cols, t / w->cols, &x0, &y0);
+        preview_block(&j->pv, x0, y0, w->tile_w, w->tile_h, &bx, &by, &bw, &bh);
+        size_t n = (size_t)bw * (size_t)bh * 4;
+        if (n == 0)
+            continue;
+        if (owner == j->rank)
+            preview_downscale(&j->pv, j->shown[t], x0, y0, w->tile_w, w->tile_h, j->pv_block);
+        if (owner == j->rank && j->rank != 0) {
+            rc = dist_send_bytes(0, t, j->pv_block, n);
+        } else if (j->rank == 0) {
+            if (owner != 0)
+                rc = dist_recv_bytes(owner, t, j->pv_block, n);
+            if (rc == 0)
+                preview_paste(&j->pv, j->pv_img, bx, by, bw, bh, j->pv_block);
+        }
+    }
+    if (rc == 0 && j->rank == 0 &&
+        http_publish(j->http, frame, pass, j->pv_img, j->pv.w, j->pv.h) < 0)
+        bw_log("--http: %s", bw_errmsg());
+    return rc;
 }
 
 /*
@@ -1073,7 +1262,9 @@ static int sync_commands(struct job *j, int idle, int frame, int pass, int pictu
     if (j->rank == 0) {
         for (int i = 0; i < nlines; i++) {
             const char *ans = j->queue_len[i] == (size_t)-1 ? j->queue[i] : answers[i];
-            if (ans && *ans)
+            if (j->queue_req[i])   /* the control room's request gets its own answer */
+                http_answer(j->http, j->queue_req[i], ans ? ans : "");
+            else if (ans && *ans)
                 control_reply(j->chan, ans);
             free(j->queue[i]);
         }
@@ -1142,7 +1333,8 @@ static int steer_session(struct job *j)
                         (rc = write_tile(j, j->tiles[t], t % w->cols, t / w->cols, frame, p,
                                          final)) < 0)
                         return rc;
-                if ((rc = keep_shown(j)) < 0 || (rc = flush_stats(j)) < 0)
+                if ((rc = keep_shown(j)) < 0 || (rc = flush_stats(j)) < 0 ||
+                    (a->http && (rc = publish_preview(j, frame, p)) < 0))
                     return rc;
                 shown_frame = frame;
                 shown_pass = p;
@@ -1179,6 +1371,11 @@ static void close_job(struct job *j)
     if (j->tiles)
         for (int t = 0; t < ntiles; t++)
             image_free(j->tiles[t]);
+    if (j->rgba8)
+        for (int t = 0; t < ntiles; t++)
+            free(j->rgba8[t]);
+    free(j->rgba8);
+    image_free(j->work);
     if (j->shown)
         for (int t = 0; t < ntiles; t++)
             free(j->shown[t]);
@@ -1195,11 +1392,15 @@ static void close_job(struct job *j)
     dist_mem_destroy(j->mem);
     path_free(j->path);
     path_record_discard(j->rec);
+    http_close(j->http);
     control_close(j->chan);
     for (int i = 0; i < j->nqueue; i++)
         free(j->queue[i]);
     free(j->queue);
     free(j->queue_len);
+    free(j->queue_req);
+    free(j->pv_img);
+    free(j->pv_block);
     scene_free(&j->sc);
     store_close(j->s);
     free(j->rows);
@@ -1211,12 +1412,21 @@ static int alloc_images(struct job *j)
 {
     const struct wall *w = &j->sc.wall;
     int ntiles = w->cols * w->rows;
+    const struct args *a = &j->a;
+    int direct = !a->progressive && !(a->frame_budget_ms > 0) && !a->live;
     if (!(j->tiles = calloc((size_t)ntiles, sizeof *j->tiles)))
         return bw_error(BW_ENOMEM, "no memory");
-    for (int t = 0; t < ntiles; t++)
-        if (dist_tile_owner(t, j->size) == j->rank &&
-            !(j->tiles[t] = image_new(w->tile_w, w->tile_h)))
+    if (direct && (!(j->work = image_new(w->tile_w, w->tile_h)) ||
+                   (a->mosaic && !(j->rgba8 = calloc((size_t)ntiles, sizeof *j->rgba8)))))
+        return bw_error(BW_ENOMEM, "no memory for a %dx%d tile", w->tile_w, w->tile_h);
+    for (int t = 0; t < ntiles; t++) {
+        if (dist_tile_owner(t, j->size) != j->rank)
+            continue;
+        if (!direct && !(j->tiles[t] = image_new(w->tile_w, w->tile_h)))
             return bw_error(BW_ENOMEM, "no memory for a %dx%d tile", w->tile_w, w->tile_h);
+        if (j->rgba8 && !(j->rgba8[t] = malloc((size_t)w->tile_w * (size_t)w->tile_h * 4)))
+            return bw_error(BW_ENOMEM, "no memory for a %dx%d tile", w->tile_w, w->tile_h);
+    }
     if (j->a.mosaic && j->rank == 0) {
         int64_t mw = j->a.bezels ? wall_canvas_w(w) : (int64_t)w->cols * w->tile_w;
         int64_t mh = j->a.bezels ? wall_canvas_h(w) : (int64_t)w->rows * w->tile_h;
@@ -1271,6 +1481,8 @@ int main(int argc, char **argv)
         ok = alloc_images(&j) == 0;
     if (ok && j.a.control && j.rank == 0 && !(j.chan = control_open(j.a.control)))
         ok = 0;
+    if (ok && j.a.http && (open_preview(&j) < 0 || (j.rank == 0 && !(j.http = open_http(&j)))))
+        ok = 0;
     if (!ok)
         bw_log("brickwall-render: %s", bw_errmsg());
     if (j.size > 1 && !dist_all_ok(ok))
@@ -1282,10 +1494,11 @@ int main(int argc, char **argv)
         if (j.size > 1 && !dist_all_ok(ok))
             ok = 0;
     }
-    if (ok && j.a.control && !j.lod) {
+    if (ok && j.a.live && !j.lod) {
         ok = 0;
         if (j.rank == 0)
-            bw_log("brickwall-render: --control draws levels of detail: drop --level");
+            bw_log("brickwall-render: %s draws levels of detail: drop --level",
+                   j.a.control ? "--control" : "--http");
     }
     /* with --control stdin, stdout carries the answers and nothing else */
     FILE *info = j.a.control && !strcmp(j.a.control, "stdin") ? stderr : stdout;
@@ -1300,9 +1513,13 @@ int main(int argc, char **argv)
         fprintf(stderr, "brickwall-render: control on port %d\n", control_port(j.chan));
         fflush(stderr);
     }
+    if (ok && j.rank == 0 && j.http) {
+        fprintf(stderr, "brickwall-render: http on port %d\n", http_port(j.http));
+        fflush(stderr);
+    }
     double t0 = bw_now();
     int nframes = j.a.max_frames && j.a.max_frames < j.a.frames ? j.a.max_frames : j.a.frames;
-    if (ok && j.a.control) {
+    if (ok && j.a.live) {
         if (steer_session(&j) < 0) {
             bw_log("brickwall-render: %s", bw_errmsg());
             dist_abort(1);

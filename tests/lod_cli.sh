@@ -72,5 +72,14 @@ for bad_opt in "--motion-scale 3" "--lod-error -1" "--frame-budget 0" "--clip-bo
   [ $rc -eq 1 ] && [ "$(printf '%s\n' "$err" | grep -c .)" -eq 1 ] && printf '%s' "$err" | grep -q -- "$opt" &&
     ok "$bad_opt refused: $err" || bad "$bad_opt: rc=$rc $err"
 done
+# tile memory: a batch frame renders every tile into one float image, so a
+# rank's anonymous memory does not grow with its tiles: 55 tiles of 400x300
+# (105 MB of float tiles if each were kept) against a 2x2 wall, same budgets
+printf '{"tiles": [11, 5], "tile_px": [400, 300], "mullion_px": [20, 20]}\n' > "$T/w55.json"
+M="$BUILD/brickwall-render --store $T/s --tf rainbow --quiet --ram-mem 16M --device-mem 8M"
+$M --wall "$T/w55.json" --out "$T/m55" --stats "$T/m55.csv" && $M --wall 2x2 --out "$T/m4" --stats "$T/m4.csv" || bad "memory renders"
+a55=$(sh tools/csvcol.sh "$T/m55.csv" anon_rss_peak_mib); a4=$(sh tools/csvcol.sh "$T/m4.csv" anon_rss_peak_mib)
+awk -v a="$a55" -v b="$a4" 'BEGIN {exit !(a > 0 && a <= b + 8)}' &&
+  ok "anonymous RSS peak: 55 tiles $a55 MiB, 4 tiles $a4 MiB (independent of the tiles)" || bad "tile memory: 55 tiles $a55 MiB vs 4 tiles $a4 MiB"
 echo "lod_cli: $pass passed, $fail failed"
 [ $fail -eq 0 ]

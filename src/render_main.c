@@ -382,6 +382,7 @@ struct job {
     uint32_t notified;       /* rank 0: the last notice sent; others: received */
     uint32_t applied;        /* commands applied (same on every rank) */
     int eof;                 /* rank 0: the control input ended */
+    int fatal;               /* a notice failed in the stop hook (MPI error) */
     char **queue;            /* rank 0: lines read, not yet handed out */
     size_t *queue_len;
     struct http_req **queue_req;  /* the HTTP request of each line; NULL: console */
@@ -924,14 +925,17 @@ static int stop_hook(void *ctx)
             return 0;
         if (read_channel(j, 0)) {
             j->notified++;
-            if (j->size > 1)
-                dist_notify(j->notified);
+            if (j->size > 1 && dist_notify(j->notified) < 0 && !j->fatal)
+                j->fatal = -1;   /* reported after the pass */
             return 1;
         }
         return j->notified > j->applied;
     }
     uint32_t seq;
-    if (dist_notified(&seq) == 1 && seq > j->notified)
+    int got = dist_notified(&seq);
+    if (got < 0 && !j->fatal)
+        j->fatal = -1;
+    if (got == 1 && seq > j->notified)
         j->notified = seq;
     /* a notice at or below the applied count is stale (its commands came
      * with an earlier sync) */
@@ -1320,6 +1324,8 @@ static int steer_session(struct job *j)
             int ab = render_pass(j, frame, &v, p, step, p == last, 1);
             if (ab < 0)
                 return ab;
+            if (j->fatal)
+                return bw_error(BW_EMPI, "control: a steering notice failed between ranks");
             /* agree on the pass: aborted anywhere means aborted everywhere */
             int any = ab == RENDER_ABORTED;
             if (j->size > 1 && (rc = dist_any(any, &any)) < 0)

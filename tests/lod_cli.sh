@@ -81,5 +81,12 @@ $M --wall "$T/w55.json" --out "$T/m55" --stats "$T/m55.csv" && $M --wall 2x2 --o
 a55=$(sh tools/csvcol.sh "$T/m55.csv" anon_rss_peak_mib); a4=$(sh tools/csvcol.sh "$T/m4.csv" anon_rss_peak_mib)
 awk -v a="$a55" -v b="$a4" 'BEGIN {exit !(a > 0 && a <= b + 8)}' &&
   ok "anonymous RSS peak: 55 tiles $a55 MiB, 4 tiles $a4 MiB (independent of the tiles)" || bad "tile memory: 55 tiles $a55 MiB vs 4 tiles $a4 MiB"
+# budgets smaller than the cut: the cut is coarsened (stats lod_coarsened),
+# the frame completes, and memory stays within the budgets plus overhead
+$M --wall 2x2 --camera orbit:azimuth=30,elevation=20,distance=0.9 --lod-error 1 --ram-mem 1M --device-mem 1M \
+  --out "$T/mb" --stats "$T/mb.csv" || bad "small-budget render"
+co=$(sh tools/csvcol.sh "$T/mb.csv" lod_coarsened); an=$(sh tools/csvcol.sh "$T/mb.csv" anon_rss_peak_mib)
+[ "$co" -gt 0 ] && [ -s "$T/mb/tile_c0_r0_00000.png" ] && awk -v a="$an" -v b="$a4" 'BEGIN {exit !(a > 0 && a <= b + 8)}' &&
+  ok "1M budgets: $co bricks coarsened, frame complete, anonymous RSS peak $an MiB" || bad "1M budgets: coarsened $co, RSS $an"
 echo "lod_cli: $pass passed, $fail failed"
 [ $fail -eq 0 ]

@@ -16,13 +16,22 @@
  * Everything goes through one in-order queue.  Launches are queued without
  * waiting; the blocking read in bwcl_tile_read() is where the host waits
  * for them (besides a brick upload, which copies the payload before it
- * returns, and the device cache draining the queue when its budget cannot
- * hold two bricks).  Kernel arguments are captured at enqueue time, so one
- * kernel object serves every launch.
+ * returns, and the device cache waiting for the launches that use a brick
+ * before it releases it).  Kernel arguments are captured at enqueue time,
+ * so one kernel object serves every launch.
+ *
+ * Launch completion: launches are numbered 0, 1, ... in queue order; done
+ * is the count known finished (launches [0, done) have completed).  The
+ * events of the last BWCL_EVENTS launches not known finished are kept in a
+ * ring (launch k in ev[k % BWCL_EVENTS], for k in [ev_lo, launches)); when
+ * it is full the oldest is let go unseen, since on an in-order queue any
+ * later launch's completion implies it.  A finish or a blocking read marks
+ * every launch done.
  */
 #define _POSIX_C_SOURCE 200809L
 #include "cl_internal.h"
 
+#include <assert.h>
 #include <errno.h>
 #include <limits.h>
 #include <stdio.h>
@@ -69,6 +78,9 @@ _Static_assert(BWCL_PACKET_W >= 1 && BWCL_LANES % BWCL_PACKET_W == 0,
 
 #define BWCL_KERNEL "bw_render"
 
+/* Launch events kept (see the file header). */
+#define BWCL_EVENTS 64
+
 struct bwcl {
     cl_device_id device;
     cl_context ctx;
@@ -92,6 +104,11 @@ struct bwcl {
     cl_mem state;               /* float2 per pixel: the LOD state (shared.h) */
     size_t state_cap;
     int tile_w, tile_h;         /* current tile; 0 before bwcl_tile_begin() */
+
+    uint64_t launches;          /* kernel launches queued so far */
+    uint64_t done;              /* launches [0, done) known finished */
+    uint64_t ev_lo;             /* ev[] holds launches [ev_lo, launches) */
+    cl_event ev[BWCL_EVENTS];
 };
 
 static const char *cl_errname(cl_int e)
@@ -138,6 +155,26 @@ static int cl_fail(const char *call, const char *what, cl_int err)
 {
     return bw_error(BW_ECL, "OpenCL: %s (%s): %s (%d)", call, what,
                     cl_errname(err), (int)err);
+}
+
+/* Marks launches [0, n) finished and lets their events go. */
+static void retire(struct bwcl *cl, uint64_t n)
+{
+    if (n > cl->launches)
+        n = cl->launches;
+    for (; cl->ev_lo < n; cl->ev_lo++)
+        clReleaseEvent(cl->ev[cl->ev_lo % BWCL_EVENTS]);
+    if (n > cl->done)
+        cl->done = n;
+}
+
+/* The launch whose event says launches [0, n) finished (n > done): n - 1,
+ * or when its event was let go the oldest one kept, a later launch. */
+static uint64_t witness(const struct bwcl *cl, uint64_t n)
+{
+    uint64_t k = n - 1 >= cl->ev_lo ? n - 1 : cl->ev_lo;
+    assert(n > cl->done && k < cl->launches);
+    return k;
 }
 
 /* The device index: o->device, or BRICKWALL_DEVICE, or 0. */
@@ -447,6 +484,7 @@ void bwcl_destroy(struct bwcl *cl)
         return;
     if (cl->queue)
         clFinish(cl->queue);
+    retire(cl, cl->launches);
     if (cl->tile)
         clReleaseMemObject(cl->tile);
     if (cl->state)
@@ -601,10 +639,18 @@ int bwcl_draw(struct bwcl *cl, const struct devbrick *b,
         (err = clSetKernelArg(cl->kernel, 3, sizeof q, &q)) ||
         (err = clSetKernelArg(cl->kernel, 4, sizeof cl->state, &cl->state)))
         return cl_fail("clSetKernelArg", BWCL_KERNEL, err);
+    cl_event ev = NULL;
     err = clEnqueueNDRangeKernel(cl->queue, cl->kernel, 2, NULL, global,
-                                 cl->local, 0, NULL, NULL);
+                                 cl->local, 0, NULL, &ev);
     if (err != CL_SUCCESS)
         return cl_fail("clEnqueueNDRangeKernel", BWCL_KERNEL, err);
+    if (cl->launches - cl->ev_lo == BWCL_EVENTS) {
+        /* the ring is full: a later launch's event will vouch for this one */
+        clReleaseEvent(cl->ev[cl->ev_lo % BWCL_EVENTS]);
+        cl->ev_lo++;
+    }
+    cl->ev[cl->launches % BWCL_EVENTS] = ev;
+    cl->launches++;
     /* PoCL starts queued work at once; GPU drivers may hold it back until
      * a flush, and the host has other work to do before the next wait. */
     if (!cl->is_cpu && (err = clFlush(cl->queue)) != CL_SUCCESS)
@@ -622,6 +668,7 @@ int bwcl_tile_read(struct bwcl *cl, float *rgba)
                                      rgba, 0, NULL, NULL);
     if (err != CL_SUCCESS)
         return cl_fail("clEnqueueReadBuffer", "tile", err);
+    retire(cl, cl->launches);   /* in order: every launch came before */
     return 0;
 }
 
@@ -706,6 +753,51 @@ int bwcl_finish(struct bwcl *cl)
     cl_int err = clFinish(cl->queue);
     if (err != CL_SUCCESS)
         return cl_fail("clFinish", cl->name, err);
+    retire(cl, cl->launches);
+    return 0;
+}
+
+uint64_t bwcl__launches(const struct bwcl *cl)
+{
+    return cl->launches;
+}
+
+int bwcl__launches_done(struct bwcl *cl, uint64_t n)
+{
+    if (n <= cl->done)
+        return 1;
+    if (n > cl->launches)
+        return bw_error(BW_EARG, "bwcl__launches_done: launch count %llu, but only "
+                        "%llu were queued", (unsigned long long)n,
+                        (unsigned long long)cl->launches);
+    uint64_t k = witness(cl, n);
+    cl_int st;
+    cl_int err = clGetEventInfo(cl->ev[k % BWCL_EVENTS], CL_EVENT_COMMAND_EXECUTION_STATUS,
+                                sizeof st, &st, NULL);
+    if (err != CL_SUCCESS)
+        return cl_fail("clGetEventInfo", "launch status", err);
+    if (st < 0)
+        return bw_error(BW_ECL, "OpenCL: kernel launch %llu on %s failed: %s (%d)",
+                        (unsigned long long)k, cl->name, cl_errname(st), (int)st);
+    if (st != CL_COMPLETE)
+        return 0;
+    retire(cl, k + 1);
+    return 1;
+}
+
+int bwcl__wait_launches(struct bwcl *cl, uint64_t n)
+{
+    if (n <= cl->done)
+        return 0;
+    if (n > cl->launches)
+        return bw_error(BW_EARG, "bwcl__wait_launches: launch count %llu, but only "
+                        "%llu were queued", (unsigned long long)n,
+                        (unsigned long long)cl->launches);
+    uint64_t k = witness(cl, n);
+    cl_int err = clWaitForEvents(1, &cl->ev[k % BWCL_EVENTS]);
+    if (err != CL_SUCCESS)
+        return cl_fail("clWaitForEvents", "kernel launch", err);
+    retire(cl, k + 1);
     return 0;
 }
 

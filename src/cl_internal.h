@@ -53,8 +53,24 @@ int bwcl__brick_upload(struct bwcl *cl, const int32_t dims[3],
                        const void *payload, struct devbrick *b);
 
 /* Releases b's memory object (OpenCL keeps it alive until queued launches
- * that use it have finished).  Accepts NULL and a brick with no object. */
+ * that use it have finished: the device cache waits for those first, so
+ * that what it releases is really freed).  Accepts NULL and a brick with
+ * no object. */
 void bwcl__brick_release(struct devbrick *b);
+
+/* Launch completion, for the device cache's hard budget.  Launches
+ * (bwcl_draw calls that queued a kernel) are numbered from 0 in queue
+ * order; a brick drawn before bwcl__launches() returned n is used by
+ * launches below n only.  bwcl_finish() and bwcl_tile_read() finish them
+ * all. */
+uint64_t bwcl__launches(const struct bwcl *cl);
+/* 1 when launches [0, n) have all finished, 0 when some may still be
+ * queued or running (asks, never waits); -BW_ECL when one failed, -BW_EARG
+ * for n beyond the launches queued. */
+int bwcl__launches_done(struct bwcl *cl, uint64_t n);
+/* Waits until launches [0, n) have finished.  0, -BW_ECL (a failed launch
+ * or wait) or -BW_EARG (n beyond the launches queued). */
+int bwcl__wait_launches(struct bwcl *cl, uint64_t n);
 
 
 /* Overrides the work-group shape (work items: pixels, or packets with the

@@ -1,42 +1,77 @@
 /*
  * devcache.c - the device brick cache (see devcache.h).
  *
- * Layout:
+ * Layout (the same as ramcache.c, the SQLite pcache1 pattern):
  *
- *   hash[id_hash & mask] -> entry -> entry -> ...      (chains via hnext)
- *   head (most recent) <-> entry <-> ... <-> tail (least recent)
+ *   hash[bucket(id)] -> entry -> entry -> ...      chains via hnext
  *
- * Every resident brick is one entry, on one hash chain and on the LRU list.
- * bytes is the sum of the entries' payload bytes and never exceeds budget.
- * last is the entry returned by the previous devcache_get(): a launch using
- * it may still be queued, and releasing it would let the device hold it and
- * the new brick at once, beyond the budget.  So eviction takes the least
- * recent entry other than last; only when last alone stands in the way (a
- * budget too small for two bricks) is the queue drained first, so that the
- * brick is no longer in use when it is released.
+ *   pol: four eviction lists threaded through the unpinned entries'
+ *        nodes (stale, prev, fresh, kept; cachepol.h draws them)
+ *
+ *   last: the entry the previous devcache_get() returned -- pinned, on no
+ *         list; the caller may still queue launches that use it
+ *   recent: the entry last unpinned (the one before last), while resident:
+ *         its launches were queued last, so eviction passes over it
+ *
+ * Invariants, asserted on entry to every function and checked in full by
+ * devcache_check():
+ *   - an entry is on an eviction list exactly when it is not last;
+ *   - bytes = the sum of the entries' payload bytes <= budget, and every
+ *     memory object the cache ever created is either an entry's or was
+ *     released after the launches that use it finished (busy_until below);
+ *   - count = the entries in the hash.
+ *
+ * busy_until: when an entry is unpinned, the launches queued so far (all
+ * that may use it, since the caller draws it only while it is pinned).  It
+ * is idle once bwcl__launches_done(busy_until) says so.  Not thread safe.
  */
 #include "devcache.h"
+#include "cachepol.h"
 #include "cl_internal.h"
 
 #include <assert.h>
+#include <stddef.h>
 #include <stdlib.h>
+
+#define MIN_BUCKETS 64
 
 struct entry {
     int64_t id;
     struct devbrick b;
-    struct entry *hnext;        /* hash chain */
-    struct entry *prev, *next;  /* LRU list: prev is more recent */
+    struct entry *hnext;            /* hash chain */
+    struct cachepol_node node;      /* node.size = b.bytes */
+    uint64_t busy_until;            /* launches below this may use b */
 };
 
 struct devcache {
     struct bwcl *cl;
     struct entry **hash;
-    size_t nbuckets;            /* power of two */
+    size_t nbuckets;                /* power of two */
     size_t count;
-    struct entry *head, *tail;
-    struct entry *last;
+    struct cachepol pol;
+    struct entry *last;             /* pinned; NULL when none */
+    struct entry *recent;           /* the last one unpinned, while resident */
     struct devcache_stats st;
 };
+
+static struct entry *entry_of(struct cachepol_node *n)
+{
+    return (struct entry *)(void *)((unsigned char *)n - offsetof(struct entry, node));
+}
+
+/* The cheap invariants, checked on entry to every function. */
+static void assert_sane(const struct devcache *c)
+{
+    assert(c != NULL);
+    assert(c->st.bytes <= c->st.budget);
+    assert(c->st.peak_bytes >= c->st.bytes);
+    assert(cachepol_unpinned_count(&c->pol) + (c->last != NULL) == c->count);
+    assert(cachepol_unpinned_bytes(&c->pol) + (c->last ? c->last->b.bytes : 0) ==
+           c->st.bytes);
+    assert(c->last == NULL || c->last->node.list == CACHEPOL_PINNED);
+    assert(c->nbuckets >= MIN_BUCKETS && (c->nbuckets & (c->nbuckets - 1)) == 0);
+    (void)c;
+}
 
 static size_t bucket(const struct devcache *c, int64_t id)
 {
@@ -50,30 +85,6 @@ static struct entry *lookup(const struct devcache *c, int64_t id)
         if (e->id == id)
             return e;
     return NULL;
-}
-
-static void lru_unlink(struct devcache *c, struct entry *e)
-{
-    if (e->prev)
-        e->prev->next = e->next;
-    else
-        c->head = e->next;
-    if (e->next)
-        e->next->prev = e->prev;
-    else
-        c->tail = e->prev;
-    e->prev = e->next = NULL;
-}
-
-static void lru_push_front(struct devcache *c, struct entry *e)
-{
-    e->prev = NULL;
-    e->next = c->head;
-    if (c->head)
-        c->head->prev = e;
-    c->head = e;
-    if (!c->tail)
-        c->tail = e;
 }
 
 /* Doubles the table when it is fuller than one entry per bucket; a failed
@@ -100,20 +111,61 @@ static void maybe_grow(struct devcache *c)
     free(old);
 }
 
+/* Unpins the brick the previous get returned: from here on only the
+ * launches queued so far use it. */
+static void unpin_last(struct devcache *c)
+{
+    if (!c->last)
+        return;
+    c->last->busy_until = bwcl__launches(c->cl);
+    cachepol_unpin(&c->pol, &c->last->node);
+    c->recent = c->last;
+    c->last = NULL;
+}
+
+/* Releases unpinned e, whose launches have finished. */
 static void evict(struct devcache *c, struct entry *e)
 {
     struct entry **pp = &c->hash[bucket(c, e->id)];
     while (*pp != e)
         pp = &(*pp)->hnext;
     *pp = e->hnext;
-    lru_unlink(c, e);
-    if (c->last == e)
-        c->last = NULL;
+    cachepol_remove(&c->pol, &e->node);
+    if (c->recent == e)
+        c->recent = NULL;
     c->st.bytes -= e->b.bytes;
     c->st.evictions++;
     c->count--;
     bwcl__brick_release(&e->b);
     free(e);
+}
+
+/* Evicts one brick: the first in the replacement order, passing over the
+ * brick the previous get returned while another is left; waits for its
+ * launches first when they may still run. */
+static int evict_one(struct devcache *c)
+{
+    struct cachepol_node *n = cachepol_victim(&c->pol, NULL);
+    assert(n != NULL);
+    if (entry_of(n) == c->recent) {
+        struct cachepol_node *next = cachepol_victim(&c->pol, n);
+        if (next)
+            n = next;
+    }
+    struct entry *v = entry_of(n);
+    int rc = bwcl__launches_done(c->cl, v->busy_until);
+    if (rc < 0)
+        return rc;
+    if (rc == 0) {
+        double t0 = bw_now();
+        rc = bwcl__wait_launches(c->cl, v->busy_until);
+        c->st.wait_seconds += bw_now() - t0;
+        c->st.waits++;
+        if (rc < 0)
+            return rc;
+    }
+    evict(c, v);
+    return 0;
 }
 
 struct devcache *devcache_create(struct bwcl *cl, size_t budget)
@@ -123,7 +175,7 @@ struct devcache *devcache_create(struct bwcl *cl, size_t budget)
         bw_error(BW_ENOMEM, "devcache_create: no memory");
         return NULL;
     }
-    c->nbuckets = 64;
+    c->nbuckets = MIN_BUCKETS;
     c->hash = calloc(c->nbuckets, sizeof *c->hash);
     if (!c->hash) {
         free(c);
@@ -131,7 +183,9 @@ struct devcache *devcache_create(struct bwcl *cl, size_t budget)
         return NULL;
     }
     c->cl = cl;
+    cachepol_init(&c->pol);
     c->st.budget = budget;
+    assert_sane(c);
     return c;
 }
 
@@ -139,24 +193,36 @@ void devcache_destroy(struct devcache *c)
 {
     if (!c)
         return;
-    for (struct entry *e = c->head, *nx; e; e = nx) {
-        nx = e->next;
-        bwcl__brick_release(&e->b);
-        free(e);
-    }
+    assert_sane(c);
+    for (size_t i = 0; i < c->nbuckets; i++)
+        for (struct entry *e = c->hash[i], *nx; e; e = nx) {
+            nx = e->hnext;
+            bwcl__brick_release(&e->b);
+            free(e);
+        }
     free(c->hash);
     free(c);
 }
 
+void devcache_frame_begin(struct devcache *c)
+{
+    assert_sane(c);
+    unpin_last(c);
+    cachepol_frame_begin(&c->pol);
+    c->st.frame = c->pol.frame;
+}
+
 int devcache_contains(const struct devcache *c, int64_t id)
 {
+    assert_sane(c);
     return lookup(c, id) != NULL;
 }
 
 int devcache_get(struct devcache *c, int64_t id, const int32_t dims[3],
                  const void *payload, const struct devbrick **out)
 {
-    assert(c->st.bytes <= c->st.budget);
+    assert_sane(c);
+    unpin_last(c);
     struct entry *e = lookup(c, id);
     if (e) {
         for (int a = 0; a < 3; a++)
@@ -166,8 +232,7 @@ int devcache_get(struct devcache *c, int64_t id, const int32_t dims[3],
                                 (long long)id, (int)dims[0], (int)dims[1],
                                 (int)dims[2], (int)e->b.dims[0],
                                 (int)e->b.dims[1], (int)e->b.dims[2]);
-        lru_unlink(c, e);
-        lru_push_front(c, e);
+        cachepol_pin(&c->pol, &e->node);
         c->st.hits++;
         c->last = e;
         *out = &e->b;
@@ -192,24 +257,19 @@ int devcache_get(struct devcache *c, int64_t id, const int32_t dims[3],
                         (long long)id, (unsigned long long)bytes,
                         c->st.budget);
 
-    while (c->st.bytes + bytes > c->st.budget) {
-        struct entry *v = c->tail;
-        if (v == c->last)
-            v = v->prev;
-        if (!v) {
-            /* Only the brick in use is left: let its launches finish. */
-            int rc = bwcl_finish(c->cl);
-            if (rc < 0)
-                return rc;
-            v = c->last;
-        }
-        evict(c, v);
-    }
-
     e = calloc(1, sizeof *e);
     if (!e)
         return bw_error(BW_ENOMEM, "devcache_get: no memory for brick %lld",
                         (long long)id);
+    /* Room first, so that the new object never lives beside one that is
+     * already over the budget. */
+    while (c->st.bytes + bytes > c->st.budget) {
+        int rc = evict_one(c);
+        if (rc < 0) {
+            free(e);
+            return rc;
+        }
+    }
     double t0 = bw_now();
     int rc = bwcl__brick_upload(c->cl, dims, payload, &e->b);
     if (rc < 0) {
@@ -224,7 +284,7 @@ int devcache_get(struct devcache *c, int64_t id, const int32_t dims[3],
     size_t k = bucket(c, id);
     e->hnext = c->hash[k];
     c->hash[k] = e;
-    lru_push_front(c, e);
+    cachepol_add(&c->pol, &e->node, e->b.bytes);
     c->count++;
     c->st.bytes += e->b.bytes;
     if (c->st.bytes > c->st.peak_bytes)
@@ -237,5 +297,54 @@ int devcache_get(struct devcache *c, int64_t id, const int32_t dims[3],
 
 void devcache_get_stats(const struct devcache *c, struct devcache_stats *s)
 {
+    assert_sane(c);
     *s = c->st;
+}
+
+int devcache_check(const struct devcache *c)
+{
+    size_t count = 0, bytes = 0, unpinned = 0, unpinned_bytes = 0;
+    int rc;
+
+    for (size_t i = 0; i < c->nbuckets; i++)
+        for (const struct entry *e = c->hash[i]; e; e = e->hnext) {
+            if (bucket(c, e->id) != i)
+                return bw_error(BW_ERANGE, "devcache: brick %lld in bucket %zu",
+                                (long long)e->id, i);
+            if (lookup(c, e->id) != e)
+                return bw_error(BW_ERANGE, "devcache: brick %lld twice",
+                                (long long)e->id);
+            if (!e->b.mem || e->node.size != e->b.bytes)
+                return bw_error(BW_ERANGE, "devcache: brick %lld: %s, %zu bytes "
+                                "counted for %zu", (long long)e->id,
+                                e->b.mem ? "resident" : "no memory object",
+                                e->node.size, e->b.bytes);
+            if ((e == c->last) != (e->node.list == CACHEPOL_PINNED))
+                return bw_error(BW_ERANGE, "devcache: brick %lld: %s but on "
+                                "eviction list %d", (long long)e->id,
+                                e == c->last ? "pinned" : "unpinned", e->node.list);
+            if (e != c->last) {
+                unpinned++;
+                unpinned_bytes += e->b.bytes;
+            }
+            count++;
+            bytes += e->b.bytes;
+        }
+    if (c->last && lookup(c, c->last->id) != c->last)
+        return bw_error(BW_ERANGE, "devcache: the pinned brick %lld is not in "
+                        "the hash", (long long)c->last->id);
+    if ((rc = cachepol_check(&c->pol, "devcache")) < 0)
+        return rc;
+    if (unpinned != cachepol_unpinned_count(&c->pol) ||
+        unpinned_bytes != cachepol_unpinned_bytes(&c->pol))
+        return bw_error(BW_ERANGE, "devcache: eviction lists hold %zu bricks, "
+                        "%zu bytes; %zu unpinned bricks of %zu bytes",
+                        cachepol_unpinned_count(&c->pol),
+                        cachepol_unpinned_bytes(&c->pol), unpinned, unpinned_bytes);
+    if (count != c->count || bytes != c->st.bytes || c->st.bytes > c->st.budget ||
+        c->st.peak_bytes < c->st.bytes)
+        return bw_error(BW_ERANGE, "devcache: %zu bricks, %zu bytes counted; "
+                        "%zu, %zu recorded (budget %zu, peak %zu)", count, bytes,
+                        c->count, c->st.bytes, c->st.budget, c->st.peak_bytes);
+    return 0;
 }

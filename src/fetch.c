@@ -375,3 +375,8 @@ void fetcher_get_stats(const struct fetcher *f, struct fetch_stats *st)
 {
     *st = f->st;
 }
+
+void fetcher_frame_begin(struct fetcher *f)
+{
+    ramcache_frame_begin(f->rc);
+}

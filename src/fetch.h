@@ -62,5 +62,10 @@ void fetcher_destroy(struct fetcher *f);
 /* The brick_source view of f, for renderer_create(). */
 void fetcher_source(struct fetcher *f, struct brick_source *src);
 void fetcher_get_stats(const struct fetcher *f, struct fetch_stats *st);
+/* Starts the next frame of the RAM cache's replacement order
+ * (ramcache_frame_begin): call once per rendered frame, before its first
+ * tile, so that a frame whose bricks exceed --ram-mem keeps a stable part
+ * of them cached for the next one. */
+void fetcher_frame_begin(struct fetcher *f);
 
 #endif

@@ -1,22 +1,24 @@
 /*
- * ramcache.c - host-memory brick cache (hash by id + LRU, byte budget).
+ * ramcache.c - host-memory brick cache (hash by id, byte budget, the
+ * replacement order of cachepol.h).
  *
  * Layout (the SQLite pcache1 pattern):
  *
  *   buckets[] --> entry --hnext--> entry --> NULL     chained hash by id
  *
- *   lru_head <-> entry <-> entry <-> ... <-> lru_tail  unpinned entries only,
- *   (most recently unpinned)            (evicted first)
+ *   pol: four eviction lists threaded through the unpinned entries'
+ *        nodes (stale, prev, fresh, kept; cachepol.h draws them)
  *
  *   one malloc per entry:  [ struct entry | pad ][ payload: size bytes ]
  *                          <-- RAMCACHE_ENTRY_OVERHEAD -->
  *
  * Invariants, asserted on entry to every function and checked in full by
  * ramcache_check():
- *   - an entry is on the LRU list exactly when its pin count is 0;
+ *   - an entry is on an eviction list exactly when its pin count is 0;
  *   - bytes = sum of all payload sizes <= budget;
- *   - lru_bytes = sum of the payload sizes on the LRU list <= bytes;
- *   - entries = number of entries in the hash, lru_count those on the list.
+ *   - the lists' bytes (the unpinned bytes) <= bytes;
+ *   - entries = number of entries in the hash, the lists' count those
+ *     unpinned.
  *
  * The hash doubles when it holds more entries than buckets; if that
  * allocation fails the chains just get longer.  Not thread safe.
@@ -24,6 +26,7 @@
 #include "ramcache.h"
 
 #include "bw.h"
+#include "cachepol.h"
 
 #include <assert.h>
 #include <stdalign.h>
@@ -33,11 +36,9 @@
 
 struct entry {
     int64_t id;
-    size_t size;            /* payload bytes */
-    int pins;               /* 0: on the LRU list */
-    struct entry *hnext;    /* hash chain */
-    struct entry *prev;     /* LRU, towards the head (more recent) */
-    struct entry *next;     /* LRU, towards the tail (less recent) */
+    int pins;                   /* 0: on an eviction list */
+    struct entry *hnext;        /* hash chain */
+    struct cachepol_node node;  /* node.size: payload bytes */
 };
 
 static_assert(sizeof(struct entry) <= RAMCACHE_ENTRY_OVERHEAD,
@@ -48,8 +49,7 @@ static_assert(RAMCACHE_ENTRY_OVERHEAD % alignof(max_align_t) == 0,
 struct ramcache {
     struct entry **buckets;
     size_t nbuckets;        /* a power of two */
-    struct entry *lru_head, *lru_tail;
-    size_t lru_count, lru_bytes;
+    struct cachepol pol;
     size_t budget, bytes, peak_bytes;
     int64_t entries;
     uint64_t hits, misses, evictions;
@@ -60,20 +60,19 @@ static void *payload(struct entry *e)
     return (unsigned char *)e + RAMCACHE_ENTRY_OVERHEAD;
 }
 
+static struct entry *entry_of(struct cachepol_node *n)
+{
+    return (struct entry *)(void *)((unsigned char *)n - offsetof(struct entry, node));
+}
+
 /* The cheap invariants, checked on entry to every function. */
 static void assert_sane(const struct ramcache *c)
 {
     assert(c != NULL);
     assert(c->bytes <= c->budget);
-    assert(c->lru_bytes <= c->bytes);
+    assert(cachepol_unpinned_bytes(&c->pol) <= c->bytes);
     assert(c->peak_bytes >= c->bytes);
-    assert(c->entries >= 0 && c->lru_count <= (size_t)c->entries);
-    assert((c->lru_head == NULL) == (c->lru_count == 0));
-    assert((c->lru_tail == NULL) == (c->lru_count == 0));
-    assert(c->lru_head == NULL || c->lru_head->prev == NULL);
-    assert(c->lru_tail == NULL || c->lru_tail->next == NULL);
-    assert(c->lru_head == NULL || c->lru_head->pins == 0);
-    assert(c->lru_tail == NULL || c->lru_tail->pins == 0);
+    assert(c->entries >= 0 && cachepol_unpinned_count(&c->pol) <= (size_t)c->entries);
     assert(c->nbuckets >= MIN_BUCKETS && (c->nbuckets & (c->nbuckets - 1)) == 0);
     (void)c;
 }
@@ -97,36 +96,6 @@ static struct entry *find(const struct ramcache *c, int64_t id)
     return e;
 }
 
-static void lru_push_head(struct ramcache *c, struct entry *e)
-{
-    assert(e->pins == 0);
-    e->prev = NULL;
-    e->next = c->lru_head;
-    if (c->lru_head != NULL)
-        c->lru_head->prev = e;
-    else
-        c->lru_tail = e;
-    c->lru_head = e;
-    c->lru_count++;
-    c->lru_bytes += e->size;
-}
-
-static void lru_remove(struct ramcache *c, struct entry *e)
-{
-    assert(e->pins == 0 && c->lru_count > 0);
-    if (e->prev != NULL)
-        e->prev->next = e->next;
-    else
-        c->lru_head = e->next;
-    if (e->next != NULL)
-        e->next->prev = e->prev;
-    else
-        c->lru_tail = e->prev;
-    e->prev = e->next = NULL;
-    c->lru_count--;
-    c->lru_bytes -= e->size;
-}
-
 static void hash_remove(struct ramcache *c, struct entry *e)
 {
     struct entry **pp = &c->buckets[bucket_of(c, e->id)];
@@ -137,13 +106,12 @@ static void hash_remove(struct ramcache *c, struct entry *e)
     *pp = e->hnext;
 }
 
-/* Unlinks e from the hash (and the LRU when unpinned) and frees it. */
+/* Unlinks e from the hash and the policy and frees it. */
 static void unlink_free(struct ramcache *c, struct entry *e)
 {
-    if (e->pins == 0)
-        lru_remove(c, e);
+    cachepol_remove(&c->pol, &e->node);
     hash_remove(c, e);
-    c->bytes -= e->size;
+    c->bytes -= e->node.size;
     c->entries--;
     free(e);
 }
@@ -187,6 +155,7 @@ struct ramcache *ramcache_create(size_t budget)
         bw_error(BW_ENOMEM, "ramcache: no memory for %d buckets", MIN_BUCKETS);
         return NULL;
     }
+    cachepol_init(&c->pol);
     c->budget = budget;
     assert_sane(c);
     return c;
@@ -206,6 +175,12 @@ void ramcache_destroy(struct ramcache *c)
     free(c);
 }
 
+void ramcache_frame_begin(struct ramcache *c)
+{
+    assert_sane(c);
+    cachepol_frame_begin(&c->pol);
+}
+
 void *ramcache_get(struct ramcache *c, int64_t id)
 {
     struct entry *e;
@@ -217,7 +192,7 @@ void *ramcache_get(struct ramcache *c, int64_t id)
         return NULL;
     }
     if (e->pins == 0)
-        lru_remove(c, e);
+        cachepol_pin(&c->pol, &e->node);
     e->pins++;
     c->hits++;
     return payload(e);
@@ -235,7 +210,7 @@ void *ramcache_alloc(struct ramcache *c, int64_t id, size_t size)
     }
     /* Fits once every unpinned entry is gone?  Decided before anything is
      * evicted, so that a failure leaves the cache as it was. */
-    pinned = c->bytes - c->lru_bytes;
+    pinned = c->bytes - cachepol_unpinned_bytes(&c->pol);
     if (size > c->budget - pinned) {
         bw_error(BW_ENOMEM, "ramcache: brick %lld: %zu bytes do not fit the "
                  "budget %zu with %zu bytes pinned", (long long)id, size,
@@ -249,16 +224,16 @@ void *ramcache_alloc(struct ramcache *c, int64_t id, size_t size)
         return NULL;
     }
     while (c->bytes + size > c->budget) {
-        assert(c->lru_tail != NULL);
-        unlink_free(c, c->lru_tail);
+        struct cachepol_node *v = cachepol_victim(&c->pol, NULL);
+        assert(v != NULL);
+        unlink_free(c, entry_of(v));
         c->evictions++;
     }
     if ((size_t)c->entries >= c->nbuckets)
         grow(c);
     e->id = id;
-    e->size = size;
     e->pins = 1;
-    e->prev = e->next = NULL;
+    cachepol_add(&c->pol, &e->node, size);
     e->hnext = c->buckets[bucket_of(c, id)];
     c->buckets[bucket_of(c, id)] = e;
     c->entries++;
@@ -277,7 +252,7 @@ void ramcache_unpin(struct ramcache *c, int64_t id)
     if (e == NULL || e->pins == 0)
         return;
     if (--e->pins == 0)
-        lru_push_head(c, e);
+        cachepol_unpin(&c->pol, &e->node);
 }
 
 void ramcache_drop(struct ramcache *c, int64_t id)
@@ -302,6 +277,7 @@ void ramcache_get_stats(const struct ramcache *c, struct ramcache_stats *s)
     s->hits = c->hits;
     s->misses = c->misses;
     s->evictions = c->evictions;
+    s->frame = c->pol.frame;
     s->bytes = c->bytes;
     s->peak_bytes = c->peak_bytes;
     s->budget = c->budget;
@@ -310,9 +286,9 @@ void ramcache_get_stats(const struct ramcache *c, struct ramcache_stats *s)
 
 int ramcache_check(const struct ramcache *c)
 {
-    size_t bytes = 0, lru_bytes = 0, lru_count = 0, unpinned = 0;
+    size_t bytes = 0, unpinned = 0, unpinned_bytes = 0;
     int64_t entries = 0;
-    const struct entry *prev = NULL;
+    int rc;
 
     for (size_t i = 0; i < c->nbuckets; i++)
         for (const struct entry *e = c->buckets[i]; e != NULL; e = e->hnext) {
@@ -325,28 +301,25 @@ int ramcache_check(const struct ramcache *c)
             if (find(c, e->id) != e)
                 return bw_error(BW_ERANGE, "ramcache: brick %lld twice",
                                 (long long)e->id);
-            bytes += e->size;
-            unpinned += e->pins == 0;
+            if ((e->pins == 0) != (e->node.list != CACHEPOL_PINNED))
+                return bw_error(BW_ERANGE, "ramcache: brick %lld: pins %d but "
+                                "eviction list %d", (long long)e->id, e->pins,
+                                e->node.list);
+            bytes += e->node.size;
+            if (e->pins == 0) {
+                unpinned++;
+                unpinned_bytes += e->node.size;
+            }
             entries++;
         }
-    for (const struct entry *e = c->lru_head; e != NULL; e = e->next) {
-        if (e->pins != 0)
-            return bw_error(BW_ERANGE, "ramcache: brick %lld on the LRU with "
-                            "pins %d", (long long)e->id, e->pins);
-        if (e->prev != prev || find(c, e->id) != e)
-            return bw_error(BW_ERANGE, "ramcache: LRU link broken at brick %lld",
-                            (long long)e->id);
-        if (++lru_count > unpinned)
-            return bw_error(BW_ERANGE, "ramcache: LRU longer than the %zu "
-                            "unpinned entries", unpinned);
-        lru_bytes += e->size;
-        prev = e;
-    }
-    if (prev != c->lru_tail || lru_count != unpinned ||
-        lru_count != c->lru_count || lru_bytes != c->lru_bytes)
-        return bw_error(BW_ERANGE, "ramcache: LRU holds %zu entries, %zu bytes; "
-                        "expected %zu (%zu unpinned), %zu bytes", lru_count,
-                        lru_bytes, c->lru_count, unpinned, c->lru_bytes);
+    if ((rc = cachepol_check(&c->pol, "ramcache")) < 0)
+        return rc;
+    if (unpinned != cachepol_unpinned_count(&c->pol) ||
+        unpinned_bytes != cachepol_unpinned_bytes(&c->pol))
+        return bw_error(BW_ERANGE, "ramcache: eviction lists hold %zu entries, "
+                        "%zu bytes; %zu unpinned entries of %zu bytes",
+                        cachepol_unpinned_count(&c->pol),
+                        cachepol_unpinned_bytes(&c->pol), unpinned, unpinned_bytes);
     if (bytes != c->bytes || entries != c->entries || c->bytes > c->budget ||
         c->peak_bytes < c->bytes)
         return bw_error(BW_ERANGE, "ramcache: %lld entries, %zu bytes counted; "

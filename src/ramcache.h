@@ -1,14 +1,27 @@
 /*
- * ramcache.h - host-memory brick cache: a hash by brick id plus an LRU list
- * under a hard byte budget; an entry is pinned while a user holds it and is
- * off the LRU list exactly when pinned (the SQLite pcache rule), so pinned
- * entries are never evicted.
+ * ramcache.h - host-memory brick cache: a hash by brick id under a hard
+ * byte budget, with the frame-aware replacement order of cachepol.h (the
+ * one the device cache follows too); an entry is pinned while a user holds
+ * it and is on the eviction lists exactly when unpinned (the SQLite pcache
+ * rule), so pinned entries are never evicted.
+ *
+ * Replacement (cachepol.h): the caller marks frames with
+ * ramcache_frame_begin().  Eviction takes, in order: entries last used
+ * before the previous frame (least recent first); entries used in the
+ * previous frame but not yet in this one (most recent first); entries
+ * loaded in this frame (most recent first); entries loaded earlier and used
+ * in this frame (most recent first).  While a frame's bricks fit this is
+ * LRU over what the frame does not use; when they do not, a stable prefix
+ * of a repeated walk stays resident and the rest streams through, so the
+ * next frame of a similar view hits about budget / working set of its
+ * bytes (plain LRU: nothing).  Without frame calls everything is in frame
+ * 0 and eviction is most recent first.
  *
  * The budget bounds the sum of payload sizes only; each entry also costs
  * RAMCACHE_ENTRY_OVERHEAD bytes of header (one malloc holds both), not
- * counted.  Payloads are aligned for any type (max_align_t).  Eviction takes
- * the least recently unpinned entry first.  Not thread safe: callers that
- * share a cache between threads hold one lock around every call.
+ * counted.  Payloads are aligned for any type (max_align_t).  Not thread
+ * safe: callers that share a cache between threads hold one lock around
+ * every call.
  */
 #ifndef RAMCACHE_H
 #define RAMCACHE_H
@@ -17,12 +30,13 @@
 #include <stdint.h>
 
 /* Bytes of header per entry on top of its payload (not in the budget). */
-#define RAMCACHE_ENTRY_OVERHEAD 64
+#define RAMCACHE_ENTRY_OVERHEAD 96
 
 struct ramcache;
 
 struct ramcache_stats {
     uint64_t hits, misses, evictions;
+    uint64_t frame;             /* frames begun (ramcache_frame_begin calls) */
     size_t bytes, peak_bytes, budget;
     int64_t entries;
 };
@@ -31,30 +45,35 @@ struct ramcache_stats {
 struct ramcache *ramcache_create(size_t budget);
 void ramcache_destroy(struct ramcache *c);
 
+/* Starts the next frame of the replacement order (see above): call it once
+ * per rendered frame, before the frame's first brick.  Pins are kept. */
+void ramcache_frame_begin(struct ramcache *c);
 /* Looks up id: on a hit returns its payload pinned (counts a hit).  On a miss
  * returns NULL (counts a miss). */
 void *ramcache_get(struct ramcache *c, int64_t id);
 /* Allocates a pinned entry of size bytes for id (which must be absent),
- * evicting unpinned LRU entries as needed.  Returns the payload buffer to
- * fill, or NULL when the budget cannot be met with the pinned entries held
- * (or no memory), or when id is already present; on NULL the cache is left
- * exactly as it was and the reason is recorded with bw_error().  Counts
- * neither a hit nor a miss.  The caller fills it and unpins it; an entry that
- * was never filled must be dropped with ramcache_drop(). */
+ * evicting unpinned entries in the replacement order as needed.  Returns
+ * the payload buffer to fill, or NULL when the budget cannot be met with
+ * the pinned entries held (or no memory), or when id is already present; on
+ * NULL the cache is left exactly as it was and the reason is recorded with
+ * bw_error().  Counts neither a hit nor a miss.  The caller fills it and
+ * unpins it; an entry that was never filled must be dropped with
+ * ramcache_drop(). */
 void *ramcache_alloc(struct ramcache *c, int64_t id, size_t size);
-/* Unpins id (pinned by get or alloc), putting it at the head of the LRU
- * once its last pin is gone.  An absent or unpinned id is ignored. */
+/* Unpins id (pinned by get or alloc); once its last pin is gone it counts
+ * as used in the current frame and may be evicted.  An absent or unpinned
+ * id is ignored. */
 void ramcache_unpin(struct ramcache *c, int64_t id);
 /* Removes id (pinned or not) and frees it; pointers to its payload become
  * invalid.  An absent id is ignored.  Not counted as an eviction. */
 void ramcache_drop(struct ramcache *c, int64_t id);
-/* 1 when id is present (no statistics, no LRU change). */
+/* 1 when id is present (no statistics, no change to the order). */
 int ramcache_contains(const struct ramcache *c, int64_t id);
 void ramcache_get_stats(const struct ramcache *c, struct ramcache_stats *s);
-/* Walks every entry and checks the invariants (the LRU list holds exactly
- * the unpinned entries, byte and entry counts match, bytes <= budget).
- * 0, or -BW_ERANGE with a message naming the broken one.  O(entries); for
- * tests and debugging. */
+/* Walks every entry and checks the invariants (the eviction lists hold
+ * exactly the unpinned entries, in the order cachepol.h states; byte and
+ * entry counts match; bytes <= budget).  0, or -BW_ERANGE with a message
+ * naming the broken one.  O(entries); for tests and debugging. */
 int ramcache_check(const struct ramcache *c);
 
 #endif

@@ -1408,6 +1408,7 @@ static void test_devcache_lru(void **state)
     uint64_t hits = 0, misses = 0;
     for (int k = 0; k < nsteps; k++) {
         const struct devbrick *b = NULL;
+        devcache_frame_begin(c);   /* a frame per get: the order is LRU */
         assert_int_equal(devcache_contains(c, steps[k].id), steps[k].hit);
         assert_int_equal(devcache_get(c, steps[k].id, dims,
                                       steps[k].hit ? NULL : payload, &b), 0);
@@ -1455,9 +1456,9 @@ static void test_devcache_lru(void **state)
     devcache_destroy(NULL);
 }
 
-/* The brick returned by the previous get survives the next get; when the
- * budget cannot hold both, the queue is drained and it goes last. */
-static void test_devcache_keeps_previous(void **state)
+/* Eviction in the replacement order with a frame per get (LRU), bricks of
+ * two sizes; a budget of one brick drops the previous brick every time. */
+static void test_devcache_sizes(void **state)
 {
     (void)state;
     NEED_CL();
@@ -1468,19 +1469,23 @@ static void test_devcache_keeps_previous(void **state)
     const struct devbrick *b;
     struct devcache_stats st;
 
-    /* Budget 400: A, B resident (256); get A (hit, A is now the brick in
-     * use); C (256) must evict B, the least recent that is not in use. */
+    /* Budget 400: A, B resident (256); get A (hit); C (256) must evict B,
+     * the least recent. */
     struct devcache *c = devcache_create(cl, 400);
     assert_non_null(c);
+    devcache_frame_begin(c);
     assert_int_equal(devcache_get(c, 1, small, p, &b), 0);
+    devcache_frame_begin(c);
     assert_int_equal(devcache_get(c, 2, small, p, &b), 0);
+    devcache_frame_begin(c);
     assert_int_equal(devcache_get(c, 1, small, NULL, &b), 0);
+    devcache_frame_begin(c);
     assert_int_equal(devcache_get(c, 3, large, p, &b), 0);
     assert_true(devcache_contains(c, 1));
     assert_false(devcache_contains(c, 2));
     assert_true(devcache_contains(c, 3));
-    /* D (256): A goes first (least recent, not in use); then C, the brick
-     * in use, stands alone in the way and goes after the queue drained. */
+    /* D (256): A goes first (least recent), then C. */
+    devcache_frame_begin(c);
     assert_int_equal(devcache_get(c, 4, large, p, &b), 0);
     assert_false(devcache_contains(c, 1));
     assert_false(devcache_contains(c, 3));
@@ -1504,6 +1509,201 @@ static void test_devcache_keeps_previous(void **state)
     assert_int_equal(st.evictions, 3);
     assert_int_equal(st.peak_bytes, 256);
     devcache_destroy(c);
+}
+
+/* ------------------------------------------------------------------ */
+/* Device cache: scan resistance and the hard budget, on the device    */
+
+/* What the device really holds for a cache of brick set s: the resident
+ * bytes plus those of released bricks whose launches have not finished
+ * (end[i]: launches queued after brick i's last draw; 0 when none can be
+ * pending).  Also checks the cache's invariants. */
+static size_t held_bytes(struct bwcl *cl, struct devcache *dc, const struct bset *s,
+                         uint64_t *end, size_t vbytes)
+{
+    struct devcache_stats st;
+    if (devcache_check(dc) != 0)
+        fail_msg("devcache_check: %s", bw_errmsg());
+    devcache_get_stats(dc, &st);
+    size_t held = st.bytes;
+    for (int i = 0; i < s->n; i++) {
+        if (end[i] == 0 || devcache_contains(dc, s->b[i].id))
+            continue;
+        int rc = bwcl__launches_done(cl, end[i]);
+        assert_true(rc >= 0);
+        if (rc == 1)
+            end[i] = 0;
+        else
+            held += (size_t)s->b[i].dims[0] * (size_t)s->b[i].dims[1] *
+                    (size_t)s->b[i].dims[2] * vbytes;
+    }
+    return held;
+}
+
+/* Draws brick set s front to back through dc (devcache_contains, then a
+ * get with or without the payload, as the renderer does) into a tile of
+ * base's size; after every get the device may hold no more than the budget.
+ * Returns the bytes that hit; *asked gets all bytes drawn. */
+static size_t cached_draw(struct bwcl *cl, struct devcache *dc, const struct bset *s,
+                          const struct cam *c, const bw_brick_params *base, uint64_t *end,
+                          size_t *asked, float *out)
+{
+    const struct hbrick **o = order_bricks(s, c);
+    size_t vbytes = bw_type_size(s->type), hit = 0;
+    struct devcache_stats st;
+    devcache_get_stats(dc, &st);
+    *asked = 0;
+    assert_int_equal(bwcl_tile_begin(cl, base->tile_w, base->tile_h), 0);
+    for (int i = 0; i < s->n; i++) {
+        const struct devbrick *db;
+        bw_brick_params p = *base;
+        params_brick(&p, s, o[i]);
+        int resident = devcache_contains(dc, o[i]->id);
+        int rc = devcache_get(dc, o[i]->id, o[i]->dims, resident ? NULL : o[i]->payload, &db);
+        if (rc < 0)
+            fail_msg("devcache_get: %s", bw_errmsg());
+        size_t bytes = (size_t)o[i]->dims[0] * (size_t)o[i]->dims[1] *
+                       (size_t)o[i]->dims[2] * vbytes;
+        *asked += bytes;
+        hit += resident ? bytes : 0;
+        size_t held = held_bytes(cl, dc, s, end, vbytes);
+        if (held > st.budget)
+            fail_msg("after brick %lld: the device holds %zu bytes of bricks, budget %zu",
+                     (long long)o[i]->id, held, st.budget);
+        assert_int_equal(bwcl_draw(cl, db, &p), 0);
+        end[o[i] - s->b] = bwcl__launches(cl);
+    }
+    assert_int_equal(bwcl_tile_read(cl, out), 0);
+    free(o);
+    return hit;
+}
+
+/* Many frames of an orbit in steps of 3.4 degrees past the volume's side
+ * (so the eye's brick column and the walk's order change) over small
+ * bricks, budget 0.6 of the bricks: after the first frame each frame hits at least 0.6 - 0.1 of
+ * its bytes (plain LRU: 0), the device never holds more than the budget,
+ * and every picture equals the one drawn with room for everything. */
+static void test_devcache_scan_frames(void **state)
+{
+    (void)state;
+    NEED_CL();
+    enum { FRAMES = 10 };
+    struct bwcl *cl = ctx_for(BW_U16, 0);
+    struct vol v;
+    struct bset s;
+    vol_make(&v, 20, 17, 13, 1.0, 1.25, 0.8, BW_U16);
+    set_make(&s, &v, 4);
+    struct tf_table t = tf_ramp(BW_U16);
+    assert_int_equal(bwcl_set_tf(cl, &t), 0);
+    size_t wbytes = 0;
+    for (int i = 0; i < s.n; i++)
+        wbytes += (size_t)s.b[i].dims[0] * s.b[i].dims[1] * s.b[i].dims[2] * 2;
+    size_t budget = wbytes * 6 / 10;
+    struct devcache *dc = devcache_create(cl, budget);
+    assert_non_null(dc);
+    uint64_t *end = calloc((size_t)s.n, sizeof *end);
+    float *got = tile_alloc(TW, TH), *want = tile_alloc(TW, TH);
+    assert_non_null(end);
+    double worst = 1.0;
+    for (int f = 0; f < FRAMES; f++) {
+        struct cam c;
+        double at[3], eye[3], vup[3] = {0, 0, 1}, az = 1.2 + 0.06 * f;
+        for (int a = 0; a < 3; a++)
+            at[a] = 0.5 * (double)v.dims[a] * v.spacing[a];
+        eye[0] = at[0] + 40 * cos(az);
+        eye[1] = at[1] - 40 * sin(az);
+        eye[2] = at[2] + 18;
+        cam_look(&c, eye, at, vup, 0.36, TW, TH);
+        bw_brick_params base;
+        params_base(&base, &c, &t, LOOK, 0, 0, TW, TH);
+        gpu_draw(cl, &s, &c, &t, &base, want);
+        size_t asked;
+        devcache_frame_begin(dc);
+        size_t hit = cached_draw(cl, dc, &s, &c, &base, end, &asked, got);
+        assert_memory_equal(got, want, (size_t)TW * TH * 4 * sizeof *got);
+        double rate = (double)hit / (double)asked;
+        print_message("devcache frame %d: %d bricks, hit %.3f of %zu bytes (budget %zu)\n", f,
+                      s.n, rate, asked, budget);
+        if (f > 0 && rate < worst)
+            worst = rate;
+    }
+    double goal = (double)budget / (double)wbytes - 0.1;
+    print_message("devcache scan: worst frame after the first %.3f, goal %.3f\n", worst, goal);
+    assert_true(worst >= goal);
+    struct devcache_stats st;
+    devcache_get_stats(dc, &st);
+    assert_int_equal(st.frame, FRAMES);
+    assert_true(st.peak_bytes <= budget);
+    assert_true(st.evictions > 0);
+    devcache_destroy(dc);
+    free(end);
+    free(got);
+    free(want);
+    free(t.rgbl);
+    set_free(&s);
+    free(v.data);
+}
+
+/* Slow launches (a big tile, no early termination, fine steps) over 8
+ * bricks with room for 3: eviction meets bricks whose launches are still
+ * queued.  It must wait for them: the device never holds more than the
+ * budget, some eviction waited, and the pictures equal the ones drawn with
+ * room for everything. */
+static void test_devcache_inflight_eviction(void **state)
+{
+    (void)state;
+    NEED_CL();
+    enum { W = 160, H = 128 };
+    struct bwcl *cl = ctx_for(BW_U16, 0);
+    struct vol v;
+    struct bset s;
+    struct cam c;
+    vol_make(&v, 65, 65, 65, 1.0, 1.0, 1.0, BW_U16);
+    set_make(&s, &v, 33);
+    assert_int_equal(s.n, 8);
+    double at[3] = {32.5, 32.5, 32.5}, eye[3] = {32.5 + 70, 32.5 - 90, 32.5 + 60};
+    double vup[3] = {0, 0, 1};
+    cam_look(&c, eye, at, vup, 0.3, W, H);
+    struct tf_table t = tf_ramp(BW_U16);
+    for (int i = 0; i < t.n; i++)   /* faint: every ray runs through */
+        t.rgbl[4 * i + 3] = (float)log1p(-0.002);
+    assert_int_equal(bwcl_set_tf(cl, &t), 0);
+    const struct look slow = {0.05f, 0.05f, 2.0f};
+    bw_brick_params base;
+    params_base(&base, &c, &t, slow, 0, 0, W, H);
+    size_t brick = 33 * 33 * 33 * 2;
+    struct devcache *dc = devcache_create(cl, 3 * brick);
+    assert_non_null(dc);
+    uint64_t end[8] = {0};
+    float *got = tile_alloc(W, H), *want = tile_alloc(W, H);
+    double t0 = bw_now();
+    gpu_draw(cl, &s, &c, &t, &base, want);
+    double one = bw_now() - t0;
+    for (int f = 0; f < 3; f++) {
+        size_t asked;
+        devcache_frame_begin(dc);
+        cached_draw(cl, dc, &s, &c, &base, end, &asked, got);
+        assert_memory_equal(got, want, (size_t)W * H * 4 * sizeof *got);
+    }
+    struct devcache_stats st;
+    devcache_get_stats(dc, &st);
+    print_message("in-flight eviction: a picture takes %.3f s; %llu evictions, %llu waited "
+                  "(%.3f s)\n", one, (unsigned long long)st.evictions,
+                  (unsigned long long)st.waits, st.wait_seconds);
+    assert_true(frac_alpha_above(want, (size_t)W * H, 0.02f) > 0.3);
+    assert_true(st.evictions >= 3 * 8 - 3 - 2);
+    /* on a CPU device a launch takes milliseconds and an upload
+     * microseconds: evictions met launches still queued (a fast GPU may
+     * finish first; the budget check above holds either way) */
+    if (bwcl_is_cpu(cl))
+        assert_true(st.waits > 0);
+    assert_true(st.peak_bytes <= 3 * brick);
+    devcache_destroy(dc);
+    free(got);
+    free(want);
+    free(t.rgbl);
+    set_free(&s);
+    free(v.data);
 }
 
 /* ------------------------------------------------------------------ */
@@ -1575,7 +1775,9 @@ int main(void)
         cmocka_unit_test(test_draw_checks),
         cmocka_unit_test(test_create_errors),
         cmocka_unit_test(test_devcache_lru),
-        cmocka_unit_test(test_devcache_keeps_previous),
+        cmocka_unit_test(test_devcache_sizes),
+        cmocka_unit_test(test_devcache_scan_frames),
+        cmocka_unit_test(test_devcache_inflight_eviction),
     };
     /* Set up once, before any test: no device is a failure, unless
      * BRICKWALL_NO_DEVICE=1 says this machine has none (exit 77: run.sh's

@@ -1,6 +1,10 @@
 /*
- * test_ramcache.c - the host brick cache: LRU eviction order, pinning, the
- * byte budget, statistics, and a randomised run against a reference model.
+ * test_ramcache.c - the host brick cache: the replacement order of
+ * cachepol.h (plain LRU when every access is a frame of its own; the
+ * frame-aware order otherwise), scan resistance (a walk repeated every
+ * frame over more bricks than the budget keeps hitting about budget /
+ * working set), pinning, the byte budget, statistics, and a randomised run
+ * against a reference model of the policy.
  */
 #include <setjmp.h>
 #include <stdarg.h>
@@ -41,15 +45,19 @@ static void assert_consistent(const struct ramcache *c)
     }
 }
 
-/* A sequence of loads "id" or "id:size" (default size 100) under a budget,
- * the ids that must remain afterwards and the exact statistics. */
-static const struct {
+/* A sequence of loads "id" or "id:size" (default size 100) and frame
+ * marks "|" (ramcache_frame_begin) under a budget, the ids that must remain
+ * afterwards and the exact statistics. */
+struct order_case {
     size_t budget;
     const char *loads;
     const char *remain;
     uint64_t hits, misses, evictions;
     size_t peak;
-} lru_cases[] = {
+};
+
+/* Run with a frame of its own before every load: plain LRU. */
+static const struct order_case lru_cases[] = {
     {300, "1 2 3 4", "2 3 4", 0, 4, 1, 300},
     {300, "1 2 3 1 4", "1 3 4", 1, 4, 1, 300},
     {300, "1 2 3 3 2 1 4 5", "1 4 5", 3, 5, 2, 300},
@@ -69,6 +77,43 @@ static const struct {
     {1000, "1 2 3 4 5 6 7 8 9 10 11", "2 3 4 5 6 7 8 9 10 11", 0, 11, 1, 1000},
 };
 
+/* Run as written: the frame-aware order (cachepol.h). */
+static const struct order_case frame_cases[] = {
+    /* one frame: the brick loaded last gives way (fresh, newest first) */
+    {300, "1 2 3 4", "1 2 4", 0, 4, 1, 300},
+    {300, "1 2 3 4 5 6", "1 2 6", 0, 6, 3, 300},
+    /* the previous frame's bricks: newest first */
+    {300, "1 2 3 | 4", "1 2 4", 0, 4, 1, 300},
+    {300, "1 2 3 | 3 4", "1 3 4", 1, 4, 1, 300},
+    {300, "1 2 3 | 2 4 5", "2 4 5", 1, 5, 2, 300},
+    /* older than the previous frame: least recent first */
+    {300, "1 2 3 | | 4", "2 3 4", 0, 4, 1, 300},
+    {300, "1 2 3 | 3 | 4 5", "3 4 5", 1, 5, 2, 300},
+    /* stale first, then fresh before the previous frame's: 1, then 4 (LRU
+     * would take 1, then 2) */
+    {300, "1 | 2 3 | 4 5", "2 3 5", 0, 5, 2, 300},
+    /* overdue: 1 was used at position 1 of 4; when 5 comes the walk is at
+     * 3 (> 1 + 4/4), so 1 goes, not 4 (position 4, still ahead); then the
+     * fresh 5 goes before 4 */
+    {400, "1 2 3 4 | 2 3 2 5 6", "2 3 4 6", 3, 6, 2, 400},
+    /* not overdue yet at position 1: the fresh list is empty, so the
+     * previous frame's most recent goes */
+    {400, "1 2 3 4 | 2 5", "1 2 3 5", 1, 5, 1, 400},
+    /* kept (loaded before, used now) only when nothing else is left,
+     * newest first */
+    {300, "1 2 3 | 1 2 3 4", "1 2 4", 3, 4, 1, 300},
+    {300, "1 2 3 | 3 1 2 4", "1 3 4", 3, 4, 1, 300},
+    /* fresh before kept: 4 is fresh, 1 and 2 kept */
+    {300, "1 2 3 | 1 2 4 5", "1 2 5", 2, 5, 2, 300},
+    /* the repeated walk keeps its prefix: frame 2 hits 1 and 2 */
+    {300, "1 2 3 4 5 | 1 2 3 4 5", "1 2 5", 2, 8, 5, 300},
+    {300, "1 2 3 4 5 | 1 2 3 4 5 | 1 2 3 4 5", "1 2 5", 4, 11, 8, 300},
+    /* sizes: a large brick clears several */
+    {300, "1 2 3 | 4:250", "4", 0, 4, 3, 300},
+    {300, "1 2 3 | 2 4:250", "4", 1, 4, 3, 300},
+    {300, "1:50 2:50 3:200 | 1 4:150", "1 2 4", 1, 4, 1, 300},
+};
+
 static int has_id(const char *list, long id)
 {
     char *end;
@@ -82,52 +127,78 @@ static int has_id(const char *list, long id)
     return 0;
 }
 
-static void test_lru_order_table(void **state)
+/* Runs the cases; each_frame: a frame begins before every load. */
+static void run_order_cases(const struct order_case *cases, size_t n, int each_frame)
 {
-    (void)state;
-    for (size_t k = 0; k < sizeof lru_cases / sizeof lru_cases[0]; k++) {
-        struct ramcache *c = ramcache_create(lru_cases[k].budget);
+    for (size_t k = 0; k < n; k++) {
+        struct ramcache *c = ramcache_create(cases[k].budget);
         struct ramcache_stats st;
         char *end;
         int64_t expect_entries = 0;
+        uint64_t frames = 0;
 
         assert_non_null(c);
-        for (const char *s = lru_cases[k].loads; *s != '\0'; s = end) {
+        for (const char *s = cases[k].loads; *s != '\0'; s = end) {
+            while (*s == ' ')
+                s++;
+            if (*s == '|') {
+                ramcache_frame_begin(c);
+                frames++;
+                end = (char *)s + 1;
+                continue;
+            }
             long id = strtol(s, &end, 10);
             size_t size = 100;
             if (end == s)
                 break;
             if (*end == ':')
                 size = (size_t)strtoul(end + 1, &end, 10);
+            if (each_frame) {
+                ramcache_frame_begin(c);
+                frames++;
+            }
             load(c, id, size);
             ramcache_get_stats(c, &st);
             assert_true(st.bytes <= st.budget);
             assert_consistent(c);
         }
         for (long id = 0; id <= 20; id++) {
-            int want = has_id(lru_cases[k].remain, id);
+            int want = has_id(cases[k].remain, id);
             if (ramcache_contains(c, id) != want) {
                 print_error("case %zu (%s): id %ld present %d, expected %d\n", k,
-                            lru_cases[k].loads, id, !want, want);
+                            cases[k].loads, id, !want, want);
                 fail();
             }
             expect_entries += want;
         }
         ramcache_get_stats(c, &st);
-        if (st.hits != lru_cases[k].hits || st.misses != lru_cases[k].misses ||
-            st.evictions != lru_cases[k].evictions ||
-            st.peak_bytes != lru_cases[k].peak) {
+        if (st.hits != cases[k].hits || st.misses != cases[k].misses ||
+            st.evictions != cases[k].evictions ||
+            st.peak_bytes != cases[k].peak) {
             print_error("case %zu (%s): hits %llu misses %llu evictions %llu "
-                        "peak %zu\n", k, lru_cases[k].loads,
+                        "peak %zu\n", k, cases[k].loads,
                         (unsigned long long)st.hits,
                         (unsigned long long)st.misses,
                         (unsigned long long)st.evictions, st.peak_bytes);
             fail();
         }
         assert_int_equal(st.entries, expect_entries);
-        assert_int_equal(st.budget, lru_cases[k].budget);
+        assert_int_equal(st.budget, cases[k].budget);
+        assert_int_equal(st.frame, frames);
         ramcache_destroy(c);
     }
+}
+
+static void test_lru_order_table(void **state)
+{
+    (void)state;
+    run_order_cases(lru_cases, sizeof lru_cases / sizeof lru_cases[0], 1);
+}
+
+static void test_frame_order_table(void **state)
+{
+    (void)state;
+    run_order_cases(frame_cases, sizeof frame_cases / sizeof frame_cases[0], 0);
 }
 
 static void test_pinned_never_evicted(void **state)
@@ -152,7 +223,7 @@ static void test_pinned_never_evicted(void **state)
     /* A bigger brick only fits once a pinned one is released. */
     assert_null(ramcache_alloc(c, 50, 200));
     ramcache_unpin(c, 1);
-    assert_non_null(ramcache_alloc(c, 50, 200));   /* evicts 19, then 1 */
+    assert_non_null(ramcache_alloc(c, 50, 200));   /* evicts 1 and 19 */
     assert_false(ramcache_contains(c, 1));
     assert_false(ramcache_contains(c, 19));
     assert_true(ramcache_contains(c, 2));
@@ -208,7 +279,7 @@ static void test_alloc_fails_state_unchanged(void **state)
     assert_stats_equal(&before, &after);
     assert_consistent(c);
 
-    /* 200 fits once both unpinned entries go; 2 (older) first, then 3. */
+    /* 200 fits once both unpinned entries go. */
     assert_non_null(ramcache_alloc(c, 4, 200));
     assert_false(ramcache_contains(c, 2));
     assert_false(ramcache_contains(c, 3));
@@ -300,12 +371,14 @@ static void test_drop(void **state)
     struct ramcache_stats st;
     (void)state;
 
-    for (int64_t id = 1; id <= 5; id++)
+    for (int64_t id = 1; id <= 5; id++) {   /* a frame each: LRU order */
+        ramcache_frame_begin(c);
         assert_int_equal(load(c, id, 100), 0);
+    }
     assert_non_null(ramcache_get(c, 3));      /* 3 pinned */
     ramcache_drop(c, 3);                      /* pinned drop */
-    ramcache_drop(c, 1);                      /* LRU tail drop */
-    ramcache_drop(c, 5);                      /* LRU head drop */
+    ramcache_drop(c, 1);                      /* stale list's tail */
+    ramcache_drop(c, 5);                      /* the fresh list's only one */
     ramcache_drop(c, 42);                     /* absent: no-op */
     assert_consistent(c);
     ramcache_get_stats(c, &st);
@@ -314,7 +387,8 @@ static void test_drop(void **state)
     assert_false(ramcache_contains(c, 1));
     assert_false(ramcache_contains(c, 3));
     assert_false(ramcache_contains(c, 5));
-    /* The LRU left is 2 (older), 4: a 400-byte brick evicts only 2. */
+    /* Left: 2 (stale), 4 (the previous frame's): a 400-byte brick evicts
+     * only 2. */
     assert_int_equal(load(c, 6, 400), 0);
     assert_false(ramcache_contains(c, 2));
     assert_true(ramcache_contains(c, 4));
@@ -341,18 +415,23 @@ static void test_double_pin(void **state)
     assert_non_null(ramcache_alloc(c, 1, 100));   /* pin 1 (writer) */
     assert_non_null(ramcache_get(c, 1));          /* pin 2 (a reader) */
     ramcache_unpin(c, 1);                         /* one pin left */
-    for (int64_t id = 10; id < 15; id++) {
+    for (int64_t id = 10; id < 15; id++) {       /* a frame each: LRU */
+        ramcache_frame_begin(c);
         assert_int_equal(load(c, id, 100), 0);
         assert_true(ramcache_contains(c, 1));
     }
     assert_consistent(c);
-    ramcache_unpin(c, 1);                         /* now on the LRU head */
+    ramcache_unpin(c, 1);                         /* now used, after 14 */
     ramcache_unpin(c, 1);                         /* extra unpin: ignored */
     assert_consistent(c);
-    /* LRU from the tail: 13, 14, 1 -> two loads keep 1, the third evicts it. */
+    /* Least recent first: 13, 14, 1 -> two loads keep 1, the third evicts
+     * it. */
+    ramcache_frame_begin(c);
     assert_int_equal(load(c, 20, 100), 0);
+    ramcache_frame_begin(c);
     assert_int_equal(load(c, 21, 100), 0);
     assert_true(ramcache_contains(c, 1));
+    ramcache_frame_begin(c);
     assert_int_equal(load(c, 22, 100), 0);
     assert_false(ramcache_contains(c, 1));
     assert_consistent(c);
@@ -367,15 +446,47 @@ struct model_entry {
     int present;
     size_t size;
     int pins;
-    uint64_t tick;   /* when last unpinned: the LRU key */
+    uint64_t tick;     /* when last unpinned */
+    uint64_t loaded;   /* frame of the alloc */
+    uint64_t used;     /* frame of the last unpin */
 };
 
 struct model {
     struct model_entry e[NIDS];
     size_t bytes, peak;
-    uint64_t hits, misses, evictions, tick;
+    uint64_t hits, misses, evictions, tick, frame;
+    uint64_t start, prev_start, prev_len;   /* ticks of the walks */
+    uint64_t victims[5];   /* evictions by class (model_class) */
     int64_t entries;
 };
+
+/* cachepol.h's order, written out as a rank: a lower class goes first;
+ * within stale and overdue the least recent, within the others the most
+ * recent.  0 stale, 1 overdue, 2 fresh, 3 prev, 4 kept. */
+static int model_class(const struct model *m, const struct model_entry *e)
+{
+    if (e->used + 1 < m->frame)
+        return 0;
+    if (e->used + 1 == m->frame) {
+        double pos = (double)(e->tick - m->prev_start), now = (double)(m->tick - m->start);
+        return pos + (double)m->prev_len / 4 < now ? 1 : 3;
+    }
+    return e->loaded == m->frame ? 2 : 4;
+}
+
+static int model_before(const struct model *m, int a, int b)
+{
+    int ca = model_class(m, &m->e[a]), cb = model_class(m, &m->e[b]);
+    if (ca != cb)
+        return ca < cb;
+    return ca <= 1 ? m->e[a].tick < m->e[b].tick : m->e[a].tick > m->e[b].tick;
+}
+
+static void model_unpinned(struct model *m, struct model_entry *e)
+{
+    e->tick = ++m->tick;
+    e->used = m->frame;
+}
 
 static uint64_t rng_state = 0x2545F4914F6CDD1Du;
 
@@ -405,15 +516,16 @@ static int model_alloc(struct model *m, int id, size_t size)
         int victim = -1;
         for (int i = 0; i < NIDS; i++)
             if (m->e[i].present && m->e[i].pins == 0 &&
-                (victim < 0 || m->e[i].tick < m->e[victim].tick))
+                (victim < 0 || model_before(m, i, victim)))
                 victim = i;
         assert_true(victim >= 0);
+        m->victims[model_class(m, &m->e[victim])]++;
         m->e[victim].present = 0;
         m->bytes -= m->e[victim].size;
         m->entries--;
         m->evictions++;
     }
-    m->e[id] = (struct model_entry){1, size, 1, 0};
+    m->e[id] = (struct model_entry){1, size, 1, 0, m->frame, m->frame};
     m->bytes += size;
     m->entries++;
     if (m->bytes > m->peak)
@@ -458,7 +570,7 @@ static void test_random_against_model(void **state)
                 if (rnd(4) != 0) {           /* most users let go at once */
                     ramcache_unpin(c, id);
                     if (--e->pins == 0)
-                        e->tick = ++m.tick;
+                        model_unpinned(&m, e);
                 }
             } else {
                 /* Mostly small bricks, some large ones. */
@@ -473,14 +585,20 @@ static void test_random_against_model(void **state)
                     if (rnd(4) != 0) {
                         ramcache_unpin(c, id);
                         e->pins = 0;
-                        e->tick = ++m.tick;
+                        model_unpinned(&m, e);
                     }
                 }
             }
-        } else if (op < 90) {                /* unpin */
+        } else if (op < 88) {                /* unpin */
             ramcache_unpin(c, id);
             if (e->present && e->pins > 0 && --e->pins == 0)
-                e->tick = ++m.tick;
+                model_unpinned(&m, e);
+        } else if (op < 90) {                /* a new frame */
+            ramcache_frame_begin(c);
+            m.frame++;
+            m.prev_start = m.start;
+            m.prev_len = m.tick - m.start;
+            m.start = m.tick;
         } else if (op < 97) {                /* drop */
             ramcache_drop(c, id);
             if (e->present) {
@@ -502,11 +620,256 @@ static void test_random_against_model(void **state)
                   "failed allocs, peak %zu of %d bytes\n",
                   (unsigned long long)m.hits, (unsigned long long)m.misses,
                   (unsigned long long)m.evictions, failed, m.peak, BUDGET);
-    /* The run did exercise eviction and refusal. */
+    print_message("victims: %llu stale, %llu overdue, %llu fresh, %llu prev, %llu kept; "
+                  "%llu frames\n", (unsigned long long)m.victims[0],
+                  (unsigned long long)m.victims[1], (unsigned long long)m.victims[2],
+                  (unsigned long long)m.victims[3], (unsigned long long)m.victims[4],
+                  (unsigned long long)m.frame);
+    /* The run did exercise eviction from every class, and refusal. */
     assert_true(m.evictions > 1000);
+    for (int k = 0; k < 5; k++)
+        assert_true(m.victims[k] > 20);
     assert_true(failed > 10);
     assert_consistent(c);
     ramcache_destroy(c);
+}
+
+/* ------------------------------------------------ scan resistance */
+
+/* A frame's walk, the renderer's way: get; on a miss alloc and fill; each
+ * brick stays pinned until `hold` later bricks were fetched (the fetcher
+ * keeps a few in flight), the rest let go at once.  Returns the bytes that
+ * hit; *asked gets all the bytes asked for. */
+static size_t walk(struct ramcache *c, const int64_t *ids, int n, size_t (*size_of)(int64_t),
+                   int hold, size_t *asked)
+{
+    size_t hit = 0;
+    *asked = 0;
+    for (int i = 0; i < n; i++) {
+        size_t size = size_of(ids[i]);
+        unsigned char *p = ramcache_get(c, ids[i]);
+        *asked += size;
+        if (p != NULL) {
+            assert_int_equal(p[0], ids[i] & 0xff);
+            assert_int_equal(p[size - 1], ids[i] & 0xff);
+            hit += size;
+        } else {
+            p = ramcache_alloc(c, ids[i], size);
+            if (p == NULL) {
+                print_error("walk: brick %lld: %s\n", (long long)ids[i], bw_errmsg());
+                fail();
+            }
+            memset(p, (int)(ids[i] & 0xff), size);
+        }
+        if (hold == 0)
+            ramcache_unpin(c, ids[i]);
+        else if (i >= hold)
+            ramcache_unpin(c, ids[i - hold]);
+        struct ramcache_stats st;
+        ramcache_get_stats(c, &st);
+        assert_true(st.bytes <= st.budget);
+    }
+    for (int i = n - hold > 0 ? n - hold : 0; hold > 0 && i < n; i++)
+        ramcache_unpin(c, ids[i]);
+    return hit;
+}
+
+static size_t size_1000(int64_t id)
+{
+    (void)id;
+    return 1000;
+}
+
+/* 500..1500 bytes, fixed per id */
+static size_t size_mixed(int64_t id)
+{
+    uint64_t z = (uint64_t)id * 0x9e3779b97f4a7c15u;
+    return 500 + (size_t)((z >> 40) % 1001);
+}
+
+enum { SCAN_MAX = 400 };
+
+/* The walks a renderer makes: one list per frame of a similar view. */
+enum scan_kind {
+    SCAN_SAME,       /* bricks 0..W-1 in order, every frame */
+    SCAN_SLIDE,      /* the window moves on by one brick a frame */
+    SCAN_SLIDE_BACK, /* ... the other way: a new brick first each frame */
+    SCAN_TILES,      /* 4 overlapping tiles of a 10 x W/10 grid, in turn */
+    SCAN_MANHATTAN,  /* an 8x8x6 grid front to back (Manhattan distance from
+                        the eye's brick) as the eye moves along x by one brick
+                        a frame: the order changes every frame */
+};
+
+static int64_t manhattan_eye;   /* the eye's x brick index, for cmp_manhattan */
+
+static int64_t manhattan_of(int64_t id)
+{
+    int64_t x = id % 8, y = id / 8 % 8, z = id / 64;
+    return llabs(x - manhattan_eye) + llabs(y + 3) + llabs(z - 9);
+}
+
+static int cmp_manhattan(const void *a, const void *b)
+{
+    int64_t x = *(const int64_t *)a, y = *(const int64_t *)b;
+    int64_t dx = manhattan_of(x), dy = manhattan_of(y);
+    if (dx != dy)
+        return dx < dy ? -1 : 1;
+    return x < y ? -1 : x > y;
+}
+
+/* Fills ids with frame f's walk; returns its length. */
+static int scan_list(enum scan_kind k, int w, int f, int64_t *ids)
+{
+    int n = 0;
+    switch (k) {
+    case SCAN_SAME:
+        for (int i = 0; i < w; i++)
+            ids[n++] = i;
+        break;
+    case SCAN_SLIDE:
+        for (int i = 0; i < w; i++)
+            ids[n++] = f + i;
+        break;
+    case SCAN_SLIDE_BACK:
+        for (int i = 0; i < w; i++)
+            ids[n++] = 1000 - f + i;
+        break;
+    case SCAN_TILES: {
+        /* grid 10 columns x w/10 rows; tiles are columns 0..5 and 4..9 of
+         * rows 0..r/2+1 and r/2-1..r-1: the bricks on the seams are drawn
+         * by two or four tiles */
+        int rows = w / 10;
+        for (int t = 0; t < 4; t++) {
+            int c0 = t % 2 ? 4 : 0, r0 = t / 2 ? rows / 2 - 1 : 0;
+            int r1 = t / 2 ? rows : rows / 2 + 1;
+            for (int r = r0; r < r1; r++)
+                for (int col = c0; col < c0 + 6; col++)
+                    ids[n++] = r * 10 + col;
+        }
+        break;
+    }
+    case SCAN_MANHATTAN:
+        for (int i = 0; i < 8 * 8 * 6; i++)
+            ids[n++] = i;
+        manhattan_eye = f % 8;
+        qsort(ids, (size_t)n, sizeof *ids, cmp_manhattan);
+        break;
+    }
+    assert_true(n <= SCAN_MAX);
+    return n;
+}
+
+/* Frames of a repeated walk over W bricks with a budget of B bricks' worth
+ * (B < W): after the first frame every frame hits at least B/W - 0.1 of
+ * the bytes it asks for (plain LRU: 0).  W >= B: everything hits. */
+static const struct {
+    enum scan_kind kind;
+    int w;                  /* distinct bricks a frame */
+    double b;               /* budget, in bricks of the mean size */
+    size_t (*size_of)(int64_t);
+    int hold;               /* bricks pinned at once while walking */
+} scan_cases[] = {
+    {SCAN_SAME, 100, 40, size_1000, 0},
+    {SCAN_SAME, 100, 90, size_1000, 0},
+    {SCAN_SAME, 100, 99, size_1000, 0},
+    {SCAN_SAME, 100, 10, size_1000, 0},
+    {SCAN_SAME, 100, 67, size_1000, 0},   /* ~1.5x: the benchmark's ratio */
+    {SCAN_SAME, 100, 67, size_mixed, 0},
+    {SCAN_SAME, 100, 67, size_1000, 8},   /* the fetcher's pipeline depth */
+    {SCAN_SAME, 300, 200, size_mixed, 8},
+    {SCAN_SLIDE, 100, 67, size_1000, 0},
+    {SCAN_SLIDE, 100, 67, size_mixed, 4},
+    {SCAN_SLIDE_BACK, 100, 67, size_1000, 0},
+    {SCAN_SLIDE_BACK, 100, 67, size_mixed, 4},
+    {SCAN_TILES, 100, 67, size_1000, 0},
+    {SCAN_TILES, 100, 40, size_mixed, 2},
+    {SCAN_MANHATTAN, 384, 230, size_1000, 0},
+    {SCAN_MANHATTAN, 384, 230, size_mixed, 4},
+    {SCAN_SAME, 60, 60, size_1000, 0},    /* fits: all hits */
+    {SCAN_SAME, 60, 100, size_mixed, 4},
+    {SCAN_TILES, 100, 100, size_1000, 0},
+};
+
+enum { SCAN_FRAMES = 12 };
+
+/* Runs case k for SCAN_FRAMES frames (lru: a frame of its own before every
+ * brick, which makes the order plain LRU) and returns the lowest hit rate
+ * of frames 1.. ; *goal gets B/W - 0.1 in bytes (1 when the walk fits). */
+static double scan_run(size_t k, int lru, double *goal)
+{
+    static int64_t ids[SCAN_MAX];
+    size_t (*size_of)(int64_t) = scan_cases[k].size_of;
+    double worst = 1.0, mean = 0.0;
+    /* the working set's bytes: the distinct bricks of frame 0 */
+    int n = scan_list(scan_cases[k].kind, scan_cases[k].w, 0, ids);
+    size_t wbytes = 0;
+    for (int i = 0; i < n; i++) {
+        int seen = 0;
+        for (int j = 0; j < i; j++)
+            seen |= ids[j] == ids[i];
+        if (!seen)
+            wbytes += size_of(ids[i]);
+    }
+    size_t budget = (size_t)(scan_cases[k].b * (double)wbytes / scan_cases[k].w);
+    struct ramcache *c = ramcache_create(budget);
+    assert_non_null(c);
+    *goal = budget >= wbytes ? 1.0 : (double)budget / (double)wbytes - 0.1;
+    for (int f = 0; f < SCAN_FRAMES; f++) {
+        size_t asked, hit;
+        n = scan_list(scan_cases[k].kind, scan_cases[k].w, f, ids);
+        if (lru) {
+            hit = 0;
+            asked = 0;
+            for (int i = 0; i < n; i++) {
+                size_t a;
+                ramcache_frame_begin(c);
+                hit += walk(c, ids + i, 1, size_of, 0, &a);
+                asked += a;
+            }
+        } else {
+            ramcache_frame_begin(c);
+            hit = walk(c, ids, n, size_of, scan_cases[k].hold, &asked);
+        }
+        assert_consistent(c);
+        double rate = (double)hit / (double)asked;
+        if (f > 0) {
+            worst = rate < worst ? rate : worst;
+            mean += rate / (SCAN_FRAMES - 1);
+        }
+    }
+    print_message("scan case %zu (kind %d, W %d, B %.0f, hold %d)%s: worst frame %.3f, mean "
+                  "%.3f, goal %.3f\n", k, (int)scan_cases[k].kind, scan_cases[k].w,
+                  scan_cases[k].b, scan_cases[k].hold, lru ? " under LRU" : "", worst, mean,
+                  *goal);
+    ramcache_destroy(c);
+    return worst;
+}
+
+static void test_scan_resistance(void **state)
+{
+    (void)state;
+    for (size_t k = 0; k < sizeof scan_cases / sizeof scan_cases[0]; k++) {
+        double goal;
+        double worst = scan_run(k, 0, &goal);
+        if (worst < goal) {
+            print_error("scan case %zu: a frame hit %.3f of its bytes, goal %.3f\n", k, worst,
+                        goal);
+            fail();
+        }
+    }
+}
+
+/* The failure the policy exists for: the same walks under plain LRU (the
+ * order a frame per brick gives) hit nothing once they exceed the budget. */
+static void test_scan_defeats_lru(void **state)
+{
+    (void)state;
+    for (size_t k = 0; k < sizeof scan_cases / sizeof scan_cases[0]; k++) {
+        double goal;
+        if (scan_cases[k].kind != SCAN_SAME || scan_cases[k].b >= scan_cases[k].w)
+            continue;
+        assert_true(scan_run(k, 1, &goal) == 0.0);
+    }
 }
 
 /* Many small entries: the hash grows past its initial size. */
@@ -542,6 +905,9 @@ int main(void)
 {
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(test_lru_order_table),
+        cmocka_unit_test(test_frame_order_table),
+        cmocka_unit_test(test_scan_resistance),
+        cmocka_unit_test(test_scan_defeats_lru),
         cmocka_unit_test(test_pinned_never_evicted),
         cmocka_unit_test(test_alloc_fails_state_unchanged),
         cmocka_unit_test(test_counts),

@@ -50,8 +50,12 @@ psnr() { "$BUILD/brickwall-compare" "$1" "$2" | awk '/^TOTAL/ {for (i = 1; i <= 
 run_wall() {  # name spec ranks
   name=$1; spec=$2; np=$3
   if [ "$REF" = 1 ] && [ "$name" != lambdavision ]; then
-    [ -d "$WORK/ref_$name" ] || "$BUILD/brickwall-ref" --synthetic gradient:$N --wall "$spec" --camera "$CAM" \
-      --tf $TF --out "$WORK/ref_$name" --step-fraction "$REF_STEP" > /dev/null
+    if [ ! -d "$WORK/ref_$name" ]; then
+      rm -rf "$WORK/ref_$name.tmp"
+      "$BUILD/brickwall-ref" --synthetic gradient:$N --wall "$spec" --camera "$CAM" \
+        --tf $TF --out "$WORK/ref_$name.tmp" --step-fraction "$REF_STEP" > /dev/null
+      mv "$WORK/ref_$name.tmp" "$WORK/ref_$name"
+    fi
   fi
   for T in $TS; do
     o=$WORK/${name}_T$T

@@ -17,6 +17,7 @@ struct renderer {
     struct bwcl *cl;
     struct devcache *dc;
     struct tf_table tab;
+    struct tf_preint pre;      /* with classify pre */
     struct cull_tf ctf;
     struct cull_list list;
     int64_t *miss, miss_cap;   /* bricks of the tile not on the device */
@@ -81,6 +82,16 @@ struct renderer *renderer_create(struct store *s, const struct render_opts *o,
         bw_error(BW_EARG, "--sampling: %g must be > 0", o->sampling);
         goto fail;
     }
+    if (o->classify != BW_CLASSIFY_POST && o->classify != BW_CLASSIFY_PRE) {
+        bw_error(BW_EARG, "--classify: bad value %d (post %d, pre %d)", o->classify,
+                 BW_CLASSIFY_POST, BW_CLASSIFY_PRE);
+        goto fail;
+    }
+    if (o->preint_n != 0 && (o->preint_n < 2 || o->preint_n > 4096)) {
+        bw_error(BW_EARG, "render_opts.preint_n: %d entries per axis (want 0 or "
+                 "2..4096)", o->preint_n);
+        goto fail;
+    }
     struct bwcl_opts co = {o->device, o->bricks, store_meta(s)->type};
     if (!(r->cl = bwcl_create(&co)) || !(r->dc = devcache_create(r->cl, o->device_mem)))
         goto fail;
@@ -97,6 +108,7 @@ void renderer_destroy(struct renderer *r)
     devcache_destroy(r->dc);
     bwcl_destroy(r->cl);
     tf_table_free(&r->tab);
+    tf_preint_free(&r->pre);
     cull_tf_free(&r->ctf);
     cull_list_free(&r->list);
     free(r->miss);
@@ -110,6 +122,8 @@ void renderer_set_abort(struct renderer *r, int (*stop)(void *ctx), void *ctx)
     r->stop = stop;
     r->stop_ctx = ctx;
 }
+
+void renderer_frame_begin(struct renderer *r) { devcache_frame_begin(r->dc); }
 
 int renderer_set_sampling(struct renderer *r, double sampling)
 {
@@ -144,13 +158,33 @@ int renderer_set_tf(struct renderer *r, const struct tf *tf)
 {
     const struct store_meta *m = store_meta(r->s);
     tf_table_free(&r->tab);
+    tf_preint_free(&r->pre);
     cull_tf_free(&r->ctf);
     r->have_tf = 0;
     int rc = tf_table_build(tf, m->type, m->map_lo, m->map_hi, &r->tab);
     if (rc == 0)
         rc = cull_tf_build(&r->tab, &r->ctf);
-    if (rc == 0)
+    if (rc == 0 && r->o.classify == BW_CLASSIFY_PRE) {
+        /* over every value a sample can take: the 1D table's span and the
+         * data's, so no segment is clamped short (u8: all 256 values) */
+        double lo = 0, hi = 255;
+        int n = TF_PREINT_N8;
+        if (m->type != BW_U8) {
+            double dlo, dhi;
+            store_value_range(r->s, &dlo, &dhi);
+            dlo = store_from_input(r->s, dlo);
+            dhi = store_from_input(r->s, dhi);
+            lo = fmin((double)r->tab.lo, fmin(dlo, dhi));
+            hi = fmax((double)r->tab.lo + (r->tab.n - 1) / (double)r->tab.scale,
+                      fmax(dlo, dhi));
+            n = r->o.preint_n ? r->o.preint_n : TF_PREINT_N16;
+        }
+        rc = tf_preint_build(&r->tab, lo, hi, n, &r->pre);
+        if (rc == 0)
+            rc = bwcl_set_preint(r->cl, &r->pre);
+    } else if (rc == 0) {
         rc = bwcl_set_tf(r->cl, &r->tab);
+    }
     r->have_tf = rc == 0;
     return rc;
 }
@@ -171,9 +205,16 @@ static void set_view_params(bw_brick_params *p, const struct view *v, const stru
     p->ndc_sy = (float)(2.0 * T / (double)v->canvas_h);
     p->ndc_ay = (float)T;
     p->ert = (float)r->o.ert;
-    p->tf_lo = r->tab.lo;
-    p->tf_scale = r->tab.scale;
-    p->tf_n = r->tab.n;
+    p->classify = r->o.classify;
+    if (r->o.classify == BW_CLASSIFY_PRE) {
+        p->tf_lo = r->pre.lo;
+        p->tf_scale = r->pre.scale;
+        p->tf_n = r->pre.n;
+    } else {
+        p->tf_lo = r->tab.lo;
+        p->tf_scale = r->tab.scale;
+        p->tf_n = r->tab.n;
+    }
     p->tile_x0 = (int32_t)x0;
     p->tile_y0 = (int32_t)y0;
     p->tile_w = w;
@@ -237,11 +278,13 @@ static void set_brick_params(bw_brick_params *p, const struct renderer *r, int64
         p->kstride = ks;
         p->dz = (float)dz;
         p->ratio_scale = (float)(dz / s0);
+        p->jitter = r->o.jitter ? (float)(dz / ks) : 0.0f;
     } else {
         double dz = render_sample_step(lay, r->o.level, r->o.sampling);
         p->kstride = 1;
         p->dz = (float)dz;
         p->ratio_scale = (float)(dz / s0);
+        p->jitter = r->o.jitter ? (float)dz : 0.0f;
     }
 }
 

@@ -44,6 +44,14 @@ struct render_opts {
     enum bwcl_bricks bricks;
     int device;              /* -1: BRICKWALL_DEVICE or 0 */
     int empty_skip;          /* drop bricks transparent under the TF */
+    /* BW_CLASSIFY_POST (0, the default): the TF at each sample's value;
+     * BW_CLASSIFY_PRE: the pre-integration table (tf.h) over each segment
+     * between samples, one table for every level and length (its opacity
+     * is exact at any length; kernels/shared.h) */
+    int classify;
+    int jitter;              /* 1: per-pixel lattice offsets (shared.h) */
+    int preint_n;            /* pre table entries per axis for u16 data; 0:
+                                TF_PREINT_N16 (u8 always TF_PREINT_N8) */
 };
 
 /* Clipping: samples outside the box or any plane are not taken, bricks
@@ -68,7 +76,10 @@ struct renderer *renderer_create(struct store *s, const struct render_opts *o,
                                  const struct brick_source *src);
 void renderer_destroy(struct renderer *r);
 const char *renderer_device(const struct renderer *r);
-/* Sets the TF (in input units) for the next tiles. */
+/* Sets the TF (in input units) for the next tiles: builds the kernel's
+ * table, with --classify pre also the pre-integration table over the TF's
+ * range and the store's value range together (TF changes only: it depends
+ * on no sampling rate, level or length). */
 int renderer_set_tf(struct renderer *r, const struct tf *tf);
 /* stop(ctx) is asked before each brick is submitted; when it returns
  * non-zero the tile stops there: renderer_tile and renderer_tile_pass wait
@@ -76,6 +87,10 @@ int renderer_set_tf(struct renderer *r, const struct tf *tf);
  * left partial.  NULL: never stop. */
 #define RENDER_ABORTED 1
 void renderer_set_abort(struct renderer *r, int (*stop)(void *ctx), void *ctx);
+/* A new frame begins (a new view): the device cache's frame-aware
+ * replacement (devcache.h) counts it.  Call before the frame's first tile
+ * (every pass of a frame belongs to that frame). */
+void renderer_frame_begin(struct renderer *r);
 /* Samples per voxel (> 0, finite) for the next tiles; -BW_EARG otherwise. */
 int renderer_set_sampling(struct renderer *r, double sampling);
 /* Clipping for the next tiles (NULL: none). */

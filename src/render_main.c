@@ -728,6 +728,9 @@ static int render_frame(struct job *j, int frame)
     int rc;
     if ((rc = frame_view(j, frame, &v)) < 0)
         return rc;
+    /* the caches' frame-aware replacement counts frames (cachepol.h) */
+    fetcher_frame_begin(j->fetch);
+    renderer_frame_begin(j->r);
     if (!j->lod)
         return render_pass(j, frame, &v, -1, 1, 1, 0);
     if ((rc = build_cut(j, &v, j->a.lod_error)) < 0)
@@ -1316,6 +1319,8 @@ static int steer_session(struct job *j)
         if ((rc = steer_view(&j->st, vlo, vhi, &v)) < 0 ||
             (rc = build_cut(j, &v, j->st.lod_error)) < 0)
             return rc;
+        fetcher_frame_begin(j->fetch);
+        renderer_frame_begin(j->r);
         int last = j->cut.deepest;
         double t0 = bw_now();
         for (int p = 0; p <= last && !quit; p++) {

@@ -15,8 +15,13 @@
  * Reading accepts scanline files with half or float R, G, B and optional A
  * (1 when absent), any compression the library decodes, any data window.
  *
- * Writers are atomic: they write "path.tmp.<pid>" and rename it over path;
- * on failure the temporary file is removed.
+ * Writers are atomic: they write "path.tmp.<pid>" in path's own directory
+ * and rename it over path only when every write and the close succeeded, so
+ * a reader never sees a half-written file under the final name (a killed
+ * writer leaves at most its temporary).  On failure the temporary file is
+ * removed and the message names path and the errno text of the write that
+ * failed (full disk, file size limit, unwritable directory).  fsync is not
+ * called: the rename guards against partial files, not against power loss.
  */
 #define _POSIX_C_SOURCE 200809L
 #include "image.h"
@@ -24,6 +29,7 @@
 #include "bw.h"
 
 #include <errno.h>
+#include <fcntl.h>
 #include <math.h>
 #include <png.h>
 #include <setjmp.h>
@@ -105,8 +111,12 @@ static int tmp_commit(const char *tmp, const char *path)
 
 /* ---------------------------------------------------------------- PNG */
 
+/* libpng's error and (for writing) I/O context: the message of the error
+ * that jumped, the stream and the errno of the first failed write. */
 struct png_err {
     char msg[256];
+    FILE *f;
+    int io_errno;
 };
 
 static void png_on_error(png_structp png, png_const_charp msg)
@@ -114,6 +124,27 @@ static void png_on_error(png_structp png, png_const_charp msg)
     struct png_err *e = png_get_error_ptr(png);
     snprintf(e->msg, sizeof e->msg, "%s", msg);
     png_longjmp(png, 1);
+}
+
+/* libpng's default writer loses errno; these keep it for the message. */
+static void png_sink_write(png_structp png, png_bytep data, size_t n)
+{
+    struct png_err *e = png_get_io_ptr(png);
+    errno = 0;
+    if (fwrite(data, 1, n, e->f) != n) {
+        e->io_errno = errno ? errno : EIO;
+        png_error(png, "write failed");
+    }
+}
+
+static void png_sink_flush(png_structp png)
+{
+    struct png_err *e = png_get_io_ptr(png);
+    errno = 0;
+    if (fflush(e->f) != 0) {
+        e->io_errno = errno ? errno : EIO;
+        png_error(png, "write failed");
+    }
 }
 
 static void png_on_warning(png_structp png, png_const_charp msg)
@@ -173,7 +204,7 @@ static void png_row(const struct png_rows *src, int y, unsigned char *row)
 static int png_write_stream(const struct png_rows *src, FILE *f, const char *path,
                             unsigned char *row)
 {
-    struct png_err err = {""};
+    struct png_err err = {"", f, 0};
     png_structp png;
     png_infop info = NULL;
 
@@ -190,9 +221,12 @@ static int png_write_stream(const struct png_rows *src, FILE *f, const char *pat
      * libpng itself, which png_destroy_write_struct releases. */
     if (setjmp(png_jmpbuf(png))) {
         png_destroy_write_struct(&png, &info);
+        if (err.io_errno)
+            return bw_error(BW_EIO, "%s: write failed: %s", path,
+                            strerror(err.io_errno));
         return bw_error(BW_EIO, "%s: libpng: %s", path, err.msg);
     }
-    png_init_io(png, f);
+    png_set_write_fn(png, &err, png_sink_write, png_sink_flush);
     png_set_IHDR(png, info, (png_uint_32)src->w, (png_uint_32)src->h, src->bits,
                  PNG_COLOR_TYPE_RGB_ALPHA, PNG_INTERLACE_NONE,
                  PNG_COMPRESSION_TYPE_DEFAULT, PNG_FILTER_TYPE_DEFAULT);
@@ -229,6 +263,7 @@ static int write_png_rows(const struct png_rows *src, const char *path)
     rc = png_write_stream(src, f, path, row);
     if (rc == 0 && fflush(f) != 0)
         rc = bw_error(BW_EIO, "%s: write failed: %s", path, strerror(errno));
+    /* close reports what the last buffered write could not (NFS, quotas) */
     if (fclose(f) != 0 && rc == 0)
         rc = bw_error(BW_EIO, "%s: close failed: %s", path, strerror(errno));
     f = NULL;
@@ -268,7 +303,7 @@ int image_write_png_rgba8(const uint8_t *px, int w, int h, const char *path)
 /* Reads an opened PNG file (signature not yet consumed). */
 static struct image *png_read_file(FILE *f, const char *path)
 {
-    struct png_err err = {""};
+    struct png_err err = {"", NULL, 0};
     png_structp png;
     png_infop info = NULL;
     /* Assigned after setjmp and released on the jump path: volatile. */
@@ -398,8 +433,41 @@ static int rgba_index(const char *name)
     return p == NULL ? -1 : (int)(p - names);
 }
 
-/* Writes the EXR stream to tmp (which the library creates). */
-static int exr_write_stream(const struct image *im, const char *tmp,
+/* Where the EXR writer's bytes go: our own descriptor, so that every write
+ * and the close are checked and the errno of a failure is kept (the
+ * library's own file writer reports neither). */
+struct exr_sink {
+    int fd;
+    int io_errno;   /* errno of the first failed write, 0 if none */
+};
+
+static int64_t exr_sink_write(exr_const_context_t ctxt, void *user,
+                              const void *buf, uint64_t sz, uint64_t offset,
+                              exr_stream_error_func_ptr_t error_cb)
+{
+    struct exr_sink *s = user;
+    const unsigned char *p = buf;
+    uint64_t done = 0;
+
+    while (done < sz) {
+        ssize_t n = pwrite(s->fd, p + done, (size_t)(sz - done),
+                           (off_t)(offset + done));
+        if (n < 0 && errno == EINTR)
+            continue;
+        if (n <= 0) {
+            if (s->io_errno == 0)
+                s->io_errno = n < 0 ? errno : EIO;
+            error_cb(ctxt, EXR_ERR_WRITE_IO, "write failed: %s",
+                     strerror(s->io_errno));
+            return -1;
+        }
+        done += (uint64_t)n;
+    }
+    return (int64_t)sz;
+}
+
+/* Writes the EXR stream into sink (a new, empty file). */
+static int exr_write_stream(const struct image *im, struct exr_sink *sink,
                             const char *path)
 {
     exr_context_initializer_t init = exr_init();
@@ -412,7 +480,9 @@ static int exr_write_stream(const struct image *im, const char *tmp,
     int part, rc = 0;
 
     exr_msg[0] = '\0';
-    rv = exr_start_write(&ctx, tmp, EXR_WRITE_FILE_DIRECTLY, &init);
+    init.user_data = sink;
+    init.write_fn = exr_sink_write;
+    rv = exr_start_write(&ctx, path, EXR_WRITE_FILE_DIRECTLY, &init);
     if (rv != EXR_ERR_SUCCESS) {
         ctx = NULL;
         goto exr_fail;
@@ -479,14 +549,20 @@ static int exr_write_stream(const struct image *im, const char *tmp,
     goto out;
 
 exr_fail:
-    rc = bw_error(BW_EIO, "%s: OpenEXR: %s", path, exr_why(rv));
+    rc = sink->io_errno
+             ? bw_error(BW_EIO, "%s: write failed: %s", path, strerror(sink->io_errno))
+             : bw_error(BW_EIO, "%s: OpenEXR: %s", path, exr_why(rv));
 out:
     if (enc_live)
         exr_encoding_destroy(ctx, &enc);
     if (ctx != NULL) {
+        /* writes the chunk offset table: can fail like any write */
         rv = exr_finish(&ctx);
         if (rv != EXR_ERR_SUCCESS && rc == 0)
-            rc = bw_error(BW_EIO, "%s: OpenEXR: %s", path, exr_why(rv));
+            rc = sink->io_errno
+                     ? bw_error(BW_EIO, "%s: write failed: %s", path,
+                                strerror(sink->io_errno))
+                     : bw_error(BW_EIO, "%s: OpenEXR: %s", path, exr_why(rv));
     }
     free(planes);
     return rc;
@@ -502,7 +578,13 @@ int image_write_exr(const struct image *im, const char *path)
     rc = tmp_name(path, tmp, sizeof tmp);
     if (rc != 0)
         return rc;
-    rc = exr_write_stream(im, tmp, path);
+    struct exr_sink sink = {open(tmp, O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0666), 0};
+    if (sink.fd < 0)
+        return bw_error(BW_EIO, "%s: cannot create '%s': %s", path, tmp,
+                        strerror(errno));
+    rc = exr_write_stream(im, &sink, path);
+    if (close(sink.fd) != 0 && rc == 0)
+        rc = bw_error(BW_EIO, "%s: close failed: %s", path, strerror(errno));
     if (rc == 0)
         return tmp_commit(tmp, path);
     unlink(tmp);

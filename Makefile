@@ -14,13 +14,15 @@ BUILD_DIR ?= build
 
 PACKAGES := gcc make pocl-opencl-icd ocl-icd-opencl-dev opencl-headers libopenmpi-dev \
             openmpi-bin libpng-dev libopenexr-dev libcmocka-dev libcjson-dev \
-            zlib1g-dev libtiff-dev clinfo
+            zlib1g-dev libtiff-dev clinfo libmicrohttpd-dev
 # What the tests use beyond that (installed by `make test` only): the real
 # MRI of mricron-data, Debian's python3 (tests call /usr/bin/python3, never
-# the first python3 on PATH), GNU time.  tests/deps.sh checks that every
+# the first python3 on PATH), GNU time, headless Chromium with Selenium
+# (tests/http_browser.sh).  tests/deps.sh checks that every
 # program and absolute path the tests and scripts use comes from a package
 # in these lists (or one every Debian system has).
-TEST_PACKAGES := mricron-data python3 time clang libclang-rt-14-dev
+TEST_PACKAGES := mricron-data python3 time clang libclang-rt-14-dev \
+                 chromium chromium-driver python3-selenium
 
 ifeq ($(SANITIZE),)
 BUILD    := $(BUILD_DIR)
@@ -45,13 +47,14 @@ endif
 CFLAGS   += -std=c11 $(OPT) $(WARN) -D_DEFAULT_SOURCE -D_FILE_OFFSET_BITS=64 \
             -Isrc -Ipreprocess -Ikernels -I$(BUILD)/gen -MMD -MP \
             -DCL_TARGET_OPENCL_VERSION=120 -I/usr/include/OpenEXR
-LDLIBS   := -lOpenCL -lpng -lOpenEXRCore-3_1 -lcjson -ltiff -lz -lm -lpthread
+LDLIBS   := -lOpenCL -lpng -lOpenEXRCore-3_1 -lcjson -ltiff -lz -lm -lpthread -lmicrohttpd
 # Evaluated lazily so that a fresh machine can install MPI first.
 MPI_CFLAGS = $(shell mpicc --showme:compile 2>/dev/null)
 MPI_LIBS   = $(shell mpicc --showme:link 2>/dev/null)
 
 LIB_SRC  := $(filter-out %_main.c src/dist.c,$(wildcard src/*.c preprocess/*.c))
-LIB_OBJ  := $(LIB_SRC:%.c=$(BUILD)/obj/%.o) $(BUILD)/obj/gen/kernel_src.o
+LIB_OBJ  := $(LIB_SRC:%.c=$(BUILD)/obj/%.o) $(BUILD)/obj/gen/kernel_src.o \
+            $(BUILD)/obj/gen/http_page.o
 LIB      := $(BUILD)/libbrickwall.a
 TOOLS    := $(BUILD)/brickwall-prep $(BUILD)/brickwall-info \
             $(BUILD)/brickwall-compare $(BUILD)/brickwall-ref \
@@ -82,6 +85,13 @@ $(BUILD)/gen/kernel_src.c: kernels/shared.h kernels/render.cl tools/embed.sh
 	@mkdir -p $(dir $@)
 	sh tools/embed.sh bw_kernel_src kernels/shared.h kernels/render.cl > $@
 $(BUILD)/obj/gen/kernel_src.o: $(BUILD)/gen/kernel_src.c
+	@mkdir -p $(dir $@)
+	$(CC) $(CFLAGS) -Wno-overlength-strings -c $< -o $@
+# So is the control room's page (brickwall-render --http).
+$(BUILD)/gen/http_page.c: web/index.html tools/embed.sh
+	@mkdir -p $(dir $@)
+	sh tools/embed.sh bw_http_page web/index.html > $@
+$(BUILD)/obj/gen/http_page.o: $(BUILD)/gen/http_page.c
 	@mkdir -p $(dir $@)
 	$(CC) $(CFLAGS) -Wno-overlength-strings -c $< -o $@
 

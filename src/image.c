@@ -300,6 +300,35 @@ int image_write_png_rgba8(const uint8_t *px, int w, int h, const char *path)
     return write_png_rows(&src, path);
 }
 
+int image_png_rgba8_encode(const uint8_t *px, int w, int h, unsigned char **out,
+                           size_t *len)
+{
+    *out = NULL;
+    *len = 0;
+    if (px == NULL || w <= 0 || h <= 0)
+        return bw_error(BW_EARG, "PNG in memory: bad %dx%d image", w, h);
+    struct png_rows src = {NULL, NULL, px, w, h, 8};
+    char *mem = NULL;
+    size_t n = 0;
+    unsigned char *row = malloc((size_t)w * 4);
+    FILE *f = row ? open_memstream(&mem, &n) : NULL;
+    if (f == NULL) {
+        free(row);
+        return bw_error(BW_ENOMEM, "PNG in memory: no memory for a %dx%d image", w, h);
+    }
+    int rc = png_write_stream(&src, f, "PNG in memory", row);
+    if (fclose(f) != 0 && rc == 0)
+        rc = bw_error(BW_ENOMEM, "PNG in memory: no memory for a %dx%d image", w, h);
+    free(row);
+    if (rc < 0) {
+        free(mem);
+        return rc;
+    }
+    *out = (unsigned char *)mem;
+    *len = n;
+    return 0;
+}
+
 /* Reads an opened PNG file (signature not yet consumed). */
 static struct image *png_read_file(FILE *f, const char *path)
 {

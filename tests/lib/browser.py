@@ -1,0 +1,88 @@
+"""browser.py - the control room page in a real browser, for
+tests/http_browser.sh: headless Chromium driven by Selenium (Debian's
+chromium, chromium-driver, python3-selenium).
+
+  browser.py OUTDIR -- COMMAND...
+      starts COMMAND (a brickwall-render with --http 127.0.0.1:0), loads
+      the page, waits for the preview, the event stream and the stats
+      table, drags once across the preview and checks that the drag became
+      an orbit (a new picture, the camera turned), then quits the session.
+      Prints PASS/FAIL lines; exit 1 on a FAIL.  A screenshot lands in
+      OUTDIR/page.png.
+"""
+import json
+import os
+import sys
+import time
+
+from selenium import webdriver
+from selenium.webdriver.chrome.service import Service
+from selenium.webdriver.common.action_chains import ActionChains
+from selenium.webdriver.common.by import By
+
+import httpclient
+from httpclient import Renderer, check
+
+
+def wait_for(what, fn, seconds=30):
+    t_end = time.time() + seconds
+    while time.time() < t_end:
+        v = fn()
+        if v:
+            return v
+        time.sleep(0.1)
+    return None
+
+
+def main(out, cmd):
+    r = Renderer(cmd)
+    opts = webdriver.ChromeOptions()
+    for a in ['--headless=new', '--no-sandbox', '--disable-gpu', '--disable-dev-shm-usage',
+              '--window-size=1400,900', '--no-first-run', '--disable-extensions']:
+        opts.add_argument(a)
+    opts.binary_location = '/usr/bin/chromium'
+    d = webdriver.Chrome(service=Service('/usr/bin/chromedriver'), options=opts)
+    try:
+        d.set_page_load_timeout(30)
+        d.get(r.base + '/')
+        img = d.find_element(By.ID, 'preview')
+        w = wait_for('preview', lambda: d.execute_script(
+            'return arguments[0].complete && arguments[0].naturalWidth', img))
+        check(w == 1024, 'the page shows the preview (%s px wide)' % w)
+        live = wait_for('live', lambda: d.find_element(By.ID, 'status').text.startswith('live'))
+        check(bool(live), 'the event stream is open: %r' % d.find_element(By.ID, 'status').text)
+        rows = wait_for('stats', lambda: len(d.find_elements(By.CSS_SELECTOR, '#stats tbody tr')))
+        check(rows == 1, 'the telemetry table has %s rank row(s)' % rows)
+        hist = d.execute_script(
+            'const c = document.getElementById("tf-editor").getContext("2d");'
+            'const p = c.getImageData(0, 0, c.canvas.width, c.canvas.height).data;'
+            'let n = 0; for (let i = 3; i < p.length; i += 4) n += p[i] > 0; return n;')
+        check(hist > 1000, 'the TF editor drew the histogram and curve (%d pixels)' % hist)
+        before = r.wait_idle()
+        src0 = img.get_attribute('src')
+        ActionChains(d).move_to_element(img).click_and_hold().move_by_offset(120, 0) \
+            .pause(0.2).move_by_offset(60, 0).release().perform()
+        a = r.wait_picture(before['pictures'])
+        check(a['pictures'] > before['pictures'],
+              'the drag made a new picture (%d -> %d)' % (before['pictures'], a['pictures']))
+        msg = d.find_element(By.ID, 'message').text
+        check(msg == '', 'no error shown after the drag: %r' % msg)
+        changed = wait_for('refresh', lambda: img.get_attribute('src') != src0, 20)
+        check(bool(changed), 'the preview was reloaded after the events')
+        d.save_screenshot(os.path.join(out, 'page.png'))
+    finally:
+        d.quit()
+    st, ans = r.command({'quit': True})
+    check(st == 200 and ans == {'ok': True}, 'POST quit: %d %s' % (st, json.dumps(ans)))
+    rc = r.wait_exit()
+    check(rc == 0, 'renderer exits 0 (%s)' % ''.join(r.err).strip()[-200:])
+
+
+if __name__ == '__main__':
+    args = sys.argv[1:]
+    k = args.index('--')
+    try:
+        main(args[0], args[k + 1:])
+    except Exception as e:   # a broken session is a failure, never a hang
+        check(False, 'browser session: %s: %s' % (type(e).__name__, e))
+    sys.exit(1 if httpclient.fails else 0)

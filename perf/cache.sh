@@ -103,8 +103,11 @@ for policy in old new; do
 done
 rm -rf "$WORK/out"
 
-# summary: frames after the first
-sh tools/csvcol.sh "$out" policy config frame dev_hit_rate ram_hit_rate goal |
+# summary: frames after the first (columns of $out by name; csvcol.sh is
+# for the renderer's stats)
+awk -F, 'NR == 1 { for (i = 1; i <= NF; i++) c[$i] = i; next }
+    { print $c["policy"] "," $c["config"] "," $c["frame"] "," $c["dev_hit_rate"] "," \
+        $c["ram_hit_rate"] "," $c["goal"] }' "$out" |
   awk -F, '$3 > 0 { k = $1 " " $2; n[k]++; d[k] += $4; r[k] += $5; g[k] = $6
       if (!(k in dw) || $4 < dw[k]) dw[k] = $4; if (!(k in rw) || $5 < rw[k]) rw[k] = $5 }
     END { for (k in n) printf "%-12s device hits mean %.3f worst %.3f, RAM hits mean %.3f worst %.3f (goal %.3f)\n",

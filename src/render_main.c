@@ -7,9 +7,10 @@
  * main(): init MPI, parse, open (store, scene, device) with a collective
  * go/no-go, then either the batch frames (each: the level-of-detail cut of
  * its view, its passes on the tiles this rank owns, the tiles written, the
- * mosaic and the stats rows gathered) or, with --control, the live session
- * (steer_session): passes are drawn until a command arrives, which every
- * rank receives and applies before drawing again from pass 0.
+ * mosaic and the stats rows gathered) or, with --control and/or --http, the
+ * live session (steer_session): passes are drawn until a command arrives
+ * (from the console or the control room, src/http.h), which every rank
+ * receives and applies before drawing again from pass 0.
  */
 #define _POSIX_C_SOURCE 200809L
 #include "args.h"

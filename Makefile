@@ -18,11 +18,12 @@ PACKAGES := gcc make pocl-opencl-icd ocl-icd-opencl-dev opencl-headers libopenmp
 # What the tests use beyond that (installed by `make test` only): the real
 # MRI of mricron-data, Debian's python3 (tests call /usr/bin/python3, never
 # the first python3 on PATH), GNU time, headless Chromium with Selenium
-# (tests/http_browser.sh).  tests/deps.sh checks that every
+# (tests/http_browser.sh), Slurm and munge for a one-node cluster
+# (tests/slurm.sh).  tests/deps.sh checks that every
 # program and absolute path the tests and scripts use comes from a package
 # in these lists (or one every Debian system has).
 TEST_PACKAGES := mricron-data python3 time clang libclang-rt-14-dev \
-                 chromium chromium-driver python3-selenium
+                 chromium chromium-driver python3-selenium slurm-wlm munge
 
 ifeq ($(SANITIZE),)
 BUILD    := $(BUILD_DIR)

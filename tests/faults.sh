@@ -23,7 +23,6 @@
 #     prep run again succeeds and --verify passes.
 # Prints PASS/FAIL lines and "faults: N passed, N failed"; every launch runs
 # under a timeout.  BRICKWALL_SEED=N repeats the prep kill times.
-# deps: optional setpriv mount umount -- util-linux and mount, on every Debian
 BUILD=${BUILD:-build}
 T=$(mktemp -d /tmp/bw_faults_XXXXXX) || { echo "FAIL setup: mktemp"; exit 1; }
 mounts=""

@@ -19,7 +19,7 @@
 # variable the launcher sets (OMPI_COMM_WORLD_RANK, PMIX_RANK or
 # SLURM_PROCID).  A zombie counts as gone.  Sets kr_secs (kill to the last
 # process gone, seconds) for the caller's report.
-# deps: optional od -- coreutils
+# deps: optional ok bad -- the sourcing script's own functions
 
 # fault_pids TAG [RANK]: pids of the renderer processes tagged TAG (of rank
 # RANK only, when given), one per line.

@@ -68,13 +68,17 @@ void preview_downscale(const struct preview *p, const uint8_t *tile, int64_t x0,
 {
     int bx, by, bw, bh;
     preview_block(p, x0, y0, tw, th, &bx, &by, &bw, &bh);
+    const int64_t W = p->canvas_w, n = p->w, dq = W / n, dr = W % n;
     for (int j = 0; j < bh; j++) {
         /* the footprint clipped to the tile, in tile coordinates */
         int64_t ya = clamp64(cell(p->canvas_h, p->h, by + j) - y0, 0, th);
         int64_t yb = clamp64(cell(p->canvas_h, p->h, by + j + 1) - y0, 0, th);
+        /* footprint starts floor(i * W / n) stepped without dividing: q is
+         * the quotient and r the remainder of (bx + i + 1) * W / n */
+        int64_t q = (int64_t)(bx + 1) * W / n, r = (int64_t)(bx + 1) * W % n;
+        int64_t xa = clamp64(cell(W, p->w, bx) - x0, 0, tw);
         for (int i = 0; i < bw; i++) {
-            int64_t xa = clamp64(cell(p->canvas_w, p->w, bx + i) - x0, 0, tw);
-            int64_t xb = clamp64(cell(p->canvas_w, p->w, bx + i + 1) - x0, 0, tw);
+            int64_t xb = clamp64(q - x0, 0, tw);
             uint64_t sum[4] = {0, 0, 0, 0};
             for (int64_t y = ya; y < yb; y++) {
                 const uint8_t *s = tile + ((size_t)y * (size_t)tw + (size_t)xa) * 4;
@@ -83,10 +87,16 @@ void preview_downscale(const struct preview *p, const uint8_t *tile, int64_t x0,
                         sum[c] += s[c];
             }
             /* the centre is inside the tile, so the footprint meets it */
-            uint64_t n = (uint64_t)((xb - xa) * (yb - ya));
+            uint64_t cnt = (uint64_t)((xb - xa) * (yb - ya));
             uint8_t *d = block + ((size_t)j * (size_t)bw + (size_t)i) * 4;
             for (int c = 0; c < 4; c++)
-                d[c] = n ? (uint8_t)((sum[c] + n / 2) / n) : 0;
+                d[c] = cnt ? (uint8_t)((sum[c] + cnt / 2) / cnt) : 0;
+            xa = xb;
+            q += dq;
+            if ((r += dr) >= n) {
+                q++;
+                r -= n;
+            }
         }
     }
 }

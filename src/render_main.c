@@ -526,7 +526,7 @@ static int flush_stats(struct job *j)
     if (rc == 0 && j->rank == 0) {
         const char *txt = j->size > 1 ? all : (j->rows ? j->rows : "");
         if (fputs(txt, j->stats) < 0 || fflush(j->stats) != 0)
-            rc = bw_error(BW_EIO, "--stats: %s: write failed", j->a.stats);
+            rc = bw_error(BW_EIO, "--stats: %s: write failed: %s", j->a.stats, strerror(errno));
     }
     free(all);
     j->rows_len = 0;

@@ -53,6 +53,8 @@
 #include <tiffio.h>
 
 #define LIBMSG 384
+/* Tiles larger than this and than a whole slice are refused. */
+#define TILE_MAX_BYTES ((size_t)64 << 20)
 
 /* What every slice must agree on. */
 struct page {
@@ -676,7 +678,8 @@ static int read_strips(struct vol__tiff *t, const char *where, unsigned char *ds
     TIFFGetFieldDefaulted(tif, TIFFTAG_ROWSPERSTRIP, &rps);
     if (rps == 0 || rps > h)
         rps = h;
-    uint32_t nstrips = (h + rps - 1) / rps;
+    /* In 64 bits: h + rps - 1 wraps 32 for a height near 2^32. */
+    uint32_t nstrips = (uint32_t)(((uint64_t)h + rps - 1) / rps);
     if (TIFFNumberOfStrips(tif) < nstrips)
         return bw_error(BW_EFORMAT, "%s: field 'StripOffsets': %u strips, %u rows of "
                         "%u need %u", where, (unsigned)TIFFNumberOfStrips(tif),
@@ -707,6 +710,12 @@ static int read_tiles(struct vol__tiff *t, const char *where, unsigned char *dst
     if (tw == 0 || th == 0 || size <= 0 || (size_t)size != (size_t)tw * th * t->tsize)
         return bw_error(BW_EFORMAT, "%s: fields 'TileWidth'/'TileLength': bad "
                         "values %u, %u", where, (unsigned)tw, (unsigned)th);
+    /* One tile is held in memory: a small file must not make it huge. */
+    if ((size_t)size > TILE_MAX_BYTES && (size_t)size > t->slice_bytes)
+        return bw_error(BW_EFORMAT, "%s: fields 'TileWidth'/'TileLength': tiles "
+                        "of %ux%u (%lld bytes) for a %ux%u page", where,
+                        (unsigned)tw, (unsigned)th, (long long)size, (unsigned)w,
+                        (unsigned)h);
     if ((size_t)size > t->tile_size) {
         free(t->tile);
         if ((t->tile = malloc((size_t)size)) == NULL) {
@@ -716,10 +725,11 @@ static int read_tiles(struct vol__tiff *t, const char *where, unsigned char *dst
         }
         t->tile_size = (size_t)size;
     }
-    for (uint32_t y0 = 0; y0 < h; y0 += th)
-        for (uint32_t x0 = 0; x0 < w; x0 += tw) {
-            uint32_t tile = TIFFComputeTile(tif, x0, y0, 0, 0);
-            uint32_t rows = h - y0 < th ? h - y0 : th;
+    /* 64-bit steps: y0 + th must not wrap back below h. */
+    for (uint64_t y0 = 0; y0 < h; y0 += th)
+        for (uint64_t x0 = 0; x0 < w; x0 += tw) {
+            uint32_t tile = TIFFComputeTile(tif, (uint32_t)x0, (uint32_t)y0, 0, 0);
+            uint32_t rows = (uint32_t)(h - y0 < th ? h - y0 : th);
             size_t cols = (size_t)(w - x0 < tw ? w - x0 : tw) * t->tsize;
             tmsize_t got;
             lib_reset(t);

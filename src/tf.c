@@ -234,6 +234,21 @@ static int parse_paraview(const char *path, const cJSON *root, struct tf *tf)
         (rc = get_tuples(path, obj, "Points", a_names, &alpha, &n_alpha)) ||
         (rc = check_tuples(path, "Points", a_names, alpha, n_alpha)))
         goto out;
+    /* Positions between points, and rescaling, take differences of x:
+     * the whole span must be a finite double. */
+    {
+        double lo = rgb[0], hi = rgb[4 * (n_rgb - 1)];
+        if (n_alpha) {
+            lo = fmin(lo, alpha[0]);
+            hi = fmax(hi, alpha[4 * (n_alpha - 1)]);
+        }
+        if (!isfinite(hi - lo)) {
+            rc = bw_error(BW_EFORMAT, "%s: fields 'RGBPoints'/'Points': x from "
+                          "%.15g to %.15g spans more than a double holds", path,
+                          lo, hi);
+            goto out;
+        }
+    }
 
     tf->n_rgb = n_rgb;
     tf->rgb = malloc((size_t)n_rgb * sizeof *tf->rgb);
@@ -739,10 +754,11 @@ int tf_table_build(const struct tf *tf, enum bw_type stored, double map_lo,
         w = s1 - s0;
         if (!(w >= TABLE_MIN_WIDTH))
             w = TABLE_MIN_WIDTH;
-        if (!isfinite(s0) || !isfinite(w) || fabs(s0) > FLT_MAX)
+        /* The kernel's float lo and scale (> 0) need both ends in range. */
+        if (!isfinite(s0) || !isfinite(w) || fabs(s0) > FLT_MAX || fabs(s1) > FLT_MAX)
             return bw_error(BW_EARG,
-                            "tf '%s': range [%.15g, %.15g] is not finite in "
-                            "stored units of mapping [%.15g, %.15g]", tf->name,
+                            "tf '%s': range [%.15g, %.15g] is not finite (as a "
+                            "float) in stored units of mapping [%.15g, %.15g]", tf->name,
                             tlo, thi, map_lo, map_hi);
         t->lo = (float)s0;
         t->scale = (float)((n - 1) / w);

@@ -34,7 +34,13 @@ static int same_cmd(const struct control_cmd *a, const struct control_cmd *b)
         return 0;
     switch (a->kind) {
     case CONTROL_CAMERA:
-        return memcmp(&a->camera, &b->camera, sizeof a->camera) == 0;
+        return a->camera.orbit == b->camera.orbit &&
+               memcmp(a->camera.position, b->camera.position, sizeof a->camera.position) == 0 &&
+               memcmp(a->camera.focal_point, b->camera.focal_point,
+                      sizeof a->camera.focal_point) == 0 &&
+               memcmp(a->camera.view_up, b->camera.view_up, sizeof a->camera.view_up) == 0 &&
+               memcmp(&a->camera.view_angle, &b->camera.view_angle,
+                      sizeof a->camera.view_angle) == 0;
     case CONTROL_ORBIT:
         return memcmp(&a->orbit, &b->orbit, sizeof a->orbit) == 0;
     case CONTROL_ZOOM:
@@ -56,7 +62,12 @@ static int same_cmd(const struct control_cmd *a, const struct control_cmd *b)
     case CONTROL_QUIT:
         return 1;
     case CONTROL_CLIP:
-        return memcmp(&a->clip, &b->clip, sizeof a->clip) == 0;
+        return a->clip.set_box == b->clip.set_box && a->clip.box_on == b->clip.box_on &&
+               memcmp(a->clip.box, b->clip.box, sizeof a->clip.box) == 0 &&
+               a->clip.set_planes == b->clip.set_planes &&
+               a->clip.n_planes == b->clip.n_planes &&
+               memcmp(a->clip.planes, b->clip.planes,
+                      (size_t)a->clip.n_planes * sizeof a->clip.planes[0]) == 0;
     }
     return 0;
 }

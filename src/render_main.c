@@ -1249,9 +1249,12 @@ static int sync_commands(struct job *j, int idle, int frame, int pass, int pictu
             char *ans = NULL;
             rc = stats_answer(j, frame, pass, pictures, &ans);
             if (rc == 0 && j->rank == 0) {
-                /* the stats answer replaces the ok of the k-th valid line */
+                /* the stats answer replaces the ok of the k-th valid line
+                 * (a valid line's answer is an ok, or an earlier stats
+                 * answer that replaced one: queue_len (size_t)-1) */
                 for (int i = 0, seen = 0; i < nlines; i++)
-                    if (!strncmp(answers[i], "{\"ok\"", 5) && seen++ == k) {
+                    if ((j->queue_len[i] == (size_t)-1 || !strncmp(answers[i], "{\"ok\"", 5)) &&
+                        seen++ == k) {
                         snprintf(answers[i], sizeof answers[i], "%s", "");
                         if (j->queue[i]) {
                             free(j->queue[i]);

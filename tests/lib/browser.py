@@ -69,6 +69,28 @@ def main(out, cmd):
         check(msg == '', 'no error shown after the drag: %r' % msg)
         changed = wait_for('refresh', lambda: img.get_attribute('src') != src0, 20)
         check(bool(changed), 'the preview was reloaded after the events')
+        # an opacity point added in the editor becomes a TF command
+        before = r.wait_idle()
+        ed = d.find_element(By.ID, 'tf-editor')
+        ActionChains(d).move_to_element_with_offset(ed, 40, -40).click().perform()
+        a = r.wait_picture(before['pictures'])
+        npts = d.execute_script('return tf.alpha.length')
+        check(npts == 3 and d.find_element(By.ID, 'message').text == '',
+              'a click in the TF editor added a point (%s points) and redrew (%d -> %d)'
+              % (npts, before['pictures'], a['pictures']))
+        # the export is a ParaView colour map the renderer takes back
+        exported = json.loads(d.execute_script('return JSON.stringify([toParaView(tf)])'))
+        st, ans = r.command({'tf': exported})
+        check(st == 200 and ans == {'ok': True} and len(exported[0]['Points']) == 12,
+              'the exported ParaView JSON is accepted: %d %s' % (st, json.dumps(ans)))
+        # the LOD slider sends lod_error
+        before = r.wait_idle()
+        d.execute_script('const s = document.getElementById("lod-error"); s.value = 3;'
+                         's.dispatchEvent(new Event("input"));')
+        a = r.wait_picture(before['pictures'])
+        check(d.find_element(By.ID, 'lod-error-value').text == '3' and
+              d.find_element(By.ID, 'message').text == '',
+              'the LOD slider redrew (%d -> %d)' % (before['pictures'], a['pictures']))
         d.save_screenshot(os.path.join(out, 'page.png'))
     finally:
         d.quit()

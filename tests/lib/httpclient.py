@@ -293,6 +293,32 @@ def session(np_, store, out, info_tool, cmd):
         check(st == 200 and ans == {'ok': True} and 'pictures' in cons,
               'console and control room side by side: HTTP %s, console %s'
               % (ans, json.dumps(cons)[:60]))
+        # several stats lines in one batch: each its own stats answer, in
+        # its place (and HTTP stats requests at the same time)
+        rest = buf.split(b'\n', 1)[1]
+        s.sendall(b'{"stats":true}\n{"stats":true}\n{"zoom":1.01}\n{"stats":true}\n')
+        par = []
+        ths = [threading.Thread(target=lambda: par.append(r.stats())) for _ in range(3)]
+        for t in ths:
+            t.start()
+        got = []
+        while len(got) < 4:
+            while b'\n' not in rest:
+                d = s.recv(65536)
+                if not d:
+                    break
+                rest += d
+            if b'\n' not in rest:
+                break
+            line, rest = rest.split(b'\n', 1)
+            got.append(json.loads(line))
+        for t in ths:
+            t.join(30)
+        kinds = ['stats' if 'pictures' in g else json.dumps(g) for g in got]
+        check(kinds == ['stats', 'stats', '{"ok": true}', 'stats'] and len(par) == 3 and
+              all('pictures' in p for p in par),
+              'pipelined stats lines answered in place: %s; 3 HTTP stats at once: %d'
+              % (kinds, sum('pictures' in p for p in par)))
         s.close()
     # the preview: the last picture, the whole wall scaled to 1024 wide
     a = r.wait_idle()

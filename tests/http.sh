@@ -6,11 +6,12 @@
 # an orbit (200 {"ok":true}) seen on the event stream, refused commands
 # (400 with the console's error naming the field, a body over 16 MiB, a
 # two-line body), another Origin (403), 404/405, the console's own answers
-# beside HTTP ones, the preview (1024x772 PNG equal to the box-filtered
-# tiles of the last picture with the bezels), the histogram (256 bins equal
-# to those of the level exported by brickwall-info), quit (the renderer
-# exits 0, the event stream ends).  Then the optional browser test
-# (tests/lib/browser.py).  Every session runs under a timeout.
+# beside HTTP ones (pipelined stats lines each answered in place), the
+# preview (1024x772 PNG equal to the box-filtered tiles of the last picture
+# with the bezels), the histogram (256 bins equal to those of the level
+# exported by brickwall-info), quit (the renderer exits 0, the event stream
+# ends).  The page in a browser: tests/http_browser.sh.  Every session runs
+# under a timeout.
 BUILD=${BUILD:-build}
 PY=${PYTHON:-/usr/bin/python3}
 T=$(mktemp -d /tmp/bw_http_XXXXXX)

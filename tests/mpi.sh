@@ -26,6 +26,10 @@ same() {  # same DIR: every tile byte-identical to the reference
   for f in "$T/ref"/*.png; do cmp -s "$f" "$1/$(basename "$f")" || return 1; done
   return 0
 }
+cmp_dirs() {  # A B: every tile of A byte-identical in B
+  for f in "$1"/*.png; do cmp -s "$f" "$2/$(basename "$f")" || return 1; done
+  return 0
+}
 for transport in shm tcp; do
   for np in 1 2 3 4; do
     for s in 1 3 8; do
@@ -114,15 +118,25 @@ else
   bad "512^3 with small budgets"; tail -5 "$T/big4.log"
 fi
 
-# Serving does not touch the owner's caches: with 5 ranks and 4 tiles, rank 4
-# renders nothing but owns shard 4; the picture needs its bricks (it is
-# identical), yet its cache counters stay zero.
-if run 5 $R --store "$T/s8" --out "$T/spare" --stats "$T/spare.csv" > "$T/spare.log" 2>&1 && same "$T/spare"; then
-  row=$(sh tools/csvcol.sh "$T/spare.csv" rank tiles dev_hits dev_misses ram_hits ram_misses remote_gets remote_bytes disk_reads disk_bytes |
-        awk -F, '$1 == 4 {print $2, $3 + $4 + $5 + $6 + $7 + $8 + $9 + $10}' | sort -u)
-  [ "$row" = "0 0" ] && ok "spare rank 4 served shard 4 with untouched caches" || bad "spare rank stats: $row"
+# Serving does not touch the owner's caches (thesis 3.5.2), checked where it
+# matters: 3 ranks on 4 tiles, every rank rendering its tiles and serving
+# its shards in the same frames (small caches, so bricks move both ways).
+# Each rank's RAM cache counts only what its own renderer asked for: one
+# lookup per device miss, ram_hits + ram_misses = dev_misses, whatever it
+# served; and the ranks did serve each other (remote Gets), pictures equal.
+"$BUILD/brickwall-prep" --synthetic demo:64 --brick 16 --shards 3 --replicated 0 -o "$T/sv" --quiet >/dev/null
+$R --store "$T/sv" --out "$T/serve1" --lod-error 0 > /dev/null 2>&1 || bad "serve store on one rank"
+if run 3 $R --store "$T/sv" --out "$T/serve" --stats "$T/serve.csv" --ram-mem 2M --device-mem 1M --lod-error 0 \
+     > "$T/serve.log" 2>&1 && cmp_dirs "$T/serve1" "$T/serve"; then
+  chk=$(sh tools/csvcol.sh "$T/serve.csv" rank tiles dev_misses ram_hits ram_misses remote_gets |
+        awk -F, '{ if ($2 > 0) r[$1] = 1; if ($4 + $5 != $3) bad++; g += $6 }
+                 END { n = 0; for (k in r) n++; print n, bad + 0, g + 0 }')
+  set -- $chk
+  [ "$1" = 3 ] && [ "$2" = 0 ] && [ "$3" -gt 0 ] &&
+    ok "owners render and serve: 3 ranks drawing, $3 remote Gets, caches count only their own lookups" ||
+    bad "render+serve: ranks drawing $1, rows with foreign cache traffic $2, Gets $3"
 else
-  bad "5 ranks, 4 tiles"; tail -5 "$T/spare.log"
+  bad "3 ranks render and serve"; tail -5 "$T/serve.log"
 fi
 
 # Bad input: every rank stops before rendering with one clear message, the

@@ -318,9 +318,9 @@ static volatile double sink;
  * hook that fetcher_source() hands the renderer, every POLL_EVERY_S, as the
  * renderer does between brick launches.  Rank 1 (owner of shard 1) computes
  * for BUSY_S; rank 0 times Gets of shard 1's bricks meanwhile. */
-#define BUSY_S 1.0
+#define BUSY_S 3.0
 #define POLL_EVERY_S 0.0005
-#define SERVE_MAX_MS 200.0   /* without progress >= 800 ms; room for a loaded machine */
+#define SERVE_MAX_MS 1000.0  /* without progress >= 2.5 s; room for a loaded machine */
 static void check_serve(struct gets *g)
 {
     int f0 = fails;

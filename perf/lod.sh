@@ -9,6 +9,8 @@
 #      and the 2x2 wall, against brickwall-ref (float64) at the finest
 #      level (LambdaVision's reference would take hours: time and bytes
 #      only).  CSV: perf/results/lod.csv.
+#   3. Stopping: a command sent while a picture refines, timed from the
+#      write to its answer (every rank has stopped the pass by then).
 #   2. Steering latency: from an orbit command written on the control
 #      channel to pass 0 of the new picture complete on every rank (the
 #      stats answer that reports it), 50 commands, the 2x2 wall, 1 and 4
@@ -95,4 +97,11 @@ for np in 1 4; do
   med=$(tail -n +2 "$WORK/lat_$np.csv" | cut -d, -f2 | sort -g | awk '{v[NR] = $1} END {print v[int((NR + 1) / 2)]}')
   echo "latency,2x2,$np,1,,,,,,,,$med" >> "$out"
 done
+# a command while a picture refines: time to its answer, which comes when
+# every rank has stopped the pass (sampling 4 so that passes last)
+L="$BUILD/brickwall-render --store $store --wall 2x2 --camera $CAM --tf $TF --out $WORK/abort --quiet --sampling 4"
+timeout 900 "$PY" tests/lib/ctlclient.py abort tcp "$NCMD" "$WORK/abort.csv" -- $L --control tcp:127.0.0.1:0 > "$WORK/abort.log" 2>&1
+tail -n +2 "$WORK/abort.csv" | awk -F, '$3 == 1' | cut -d, -f1,2 | sed "s/^/abort_1,/" >> "$lat"
+med=$(tail -n +2 "$WORK/abort.csv" | awk -F, '$3 == 1 {print $2}' | sort -g | awk '{v[NR] = $1} END {print v[int((NR + 1) / 2)]}')
+echo "abort,2x2,1,1,,,,,,,,$med" >> "$out"
 cat "$out"

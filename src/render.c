@@ -8,7 +8,7 @@
 #include <string.h>
 
 /* Launches queued at most while a stop hook is set (renderer_set_abort). */
-#define STOP_QUEUE 8
+#define STOP_QUEUE 2
 
 struct renderer {
     struct store *s;
@@ -246,6 +246,25 @@ static int brick_box(const struct renderer *r, int64_t id, int lod, double lo[3]
     return ok;
 }
 
+/* The faces of box [lo, hi) on the boundary of what is drawn (the volume
+ * box, clipped by the clip box), as kernels/shared.h's outer bits: a ray
+ * leaving the box there leaves for good. */
+static int outer_faces(const struct renderer *r, const double lo[3], const double hi[3])
+{
+    double vlo[3], vhi[3];
+    oct_volume_box(store_layout(r->s), vlo, vhi);
+    int bits = 0;
+    for (int a = 0; a < 3; a++) {
+        double olo = r->clip.box ? fmax(vlo[a], r->clip.lo[a]) : vlo[a];
+        double ohi = r->clip.box ? fmin(vhi[a], r->clip.hi[a]) : vhi[a];
+        if (lo[a] <= olo)
+            bits |= 1 << (2 * a);
+        if (hi[a] >= ohi)
+            bits |= 2 << (2 * a);
+    }
+    return bits;
+}
+
 /* Brick parameters: the box it draws, its voxels, and (lod) the nested
  * lattice of its level (kernels/shared.h). */
 static void set_brick_params(bw_brick_params *p, const struct renderer *r, int64_t id, int lod)
@@ -271,6 +290,7 @@ static void set_brick_params(bw_brick_params *p, const struct renderer *r, int64
         double u = (lo[a] - origin) / w[a];
         p->u_lo[a] = lod && lo[a] > vlo[a] && u < 0 ? (float)fmax(u, -0.5) : 0.0f;
     }
+    p->outer = outer_faces(r, lo, hi);
     double s0 = render_s0(lay);
     if (lod) {
         int ks = lod_level_stride(lay, l);
@@ -311,6 +331,7 @@ static void set_stand_in_params(bw_brick_params *p, const struct renderer *r, in
         p->owner_hi[a] = (float)hi[a];
         p->u_lo[a] = lod && lo[a] > vlo[a] && u < 0 ? (float)fmax(u, -0.5) : 0.0f;
     }
+    p->outer = outer_faces(r, lo, hi);
 }
 
 /* Draws the bricks of r->list (front to back, each with a non-empty

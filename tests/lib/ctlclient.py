@@ -8,6 +8,9 @@ perf/lod.sh.  Standard library only.
   ctlclient.py latency stdin|tcp N CSVOUT -- COMMAND...
       N orbit commands, each timed from the write to the stats answer that
       reports pass 0 of the new picture done; writes one CSV row per command.
+  ctlclient.py abort stdin|tcp N CSVOUT -- COMMAND...
+      N commands sent while a picture refines, each timed from the write to
+      its answer (every rank has stopped the pass by then).
 
 Every wait has a deadline: nothing here can hang a test run.
 """
@@ -263,6 +266,36 @@ def latency(mode, n, csvout, cmd):
     return 0
 
 
+def abort(mode, n, csvout, cmd):
+    """A command sent while a picture refines: time from writing it to its
+    answer, which comes once every rank has stopped the pass (the abort
+    landing, the launches already queued, and the sync)."""
+    s = Session(mode, cmd)
+    a = wait_frame(s, 0)
+    rows = []
+    for i in range(n):
+        s.send({'orbit': {'azimuth': 3, 'elevation': 0}})
+        assert s.answer() == {'ok': True}
+        time.sleep(0.3)          # the new picture is refining now
+        busy = s.ask({'stats': True})
+        t0 = time.time()
+        s.send({'zoom': 1.001})
+        assert s.answer() == {'ok': True}
+        refining = busy['frame'] == busy['pictures']   # its passes are under way
+        rows.append((i, time.time() - t0, refining))
+        wait_frame(s, s.ask({'stats': True})['pictures'])
+    s.ask({'quit': True})
+    s.close()
+    with open(csvout, 'w') as f:
+        f.write('command,seconds,refining\n')
+        for i, t, r in rows:
+            f.write('%d,%.6f,%d\n' % (i, t, r))
+    ts = sorted(t for _, t, r in rows if r)
+    if ts:
+        print('median %.4f s over %d commands sent while refining' % (ts[len(ts) // 2], len(ts)))
+    return 0
+
+
 if __name__ == '__main__':
     args = sys.argv[1:]
     k = args.index('--')
@@ -271,4 +304,6 @@ if __name__ == '__main__':
         sys.exit(1 if session(what[1], what[2], what[3], cmd) else 0)
     if what[0] == 'latency':
         sys.exit(latency(what[1], int(what[2]), what[3], cmd))
+    if what[0] == 'abort':
+        sys.exit(abort(what[1], int(what[2]), what[3], cmd))
     sys.exit('usage: see the file header')

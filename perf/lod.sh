@@ -9,7 +9,7 @@
 #      and the 2x2 wall, against brickwall-ref (float64) at the finest
 #      level (LambdaVision's reference would take hours: time and bytes
 #      only).  CSV: perf/results/lod.csv.
-#   3. Stopping: a command sent while a picture refines, timed from the
+#   (and) stopping: a command sent while a picture refines, timed from the
 #      write to its answer (every rank has stopped the pass by then).
 #   2. Steering latency: from an orbit command written on the control
 #      channel to pass 0 of the new picture complete on every rank (the

@@ -170,7 +170,24 @@ def session(mode, out, csvpath, cmd):
     f0 = os.path.join(out, 'tile_c0_r0_00000.png')
     check(os.path.exists(f1) and png_pixels(f1)[2] != png_pixels(f0)[2],
           'picture 1 written and differs from picture 0')
-    # snapshot of the current complete picture
+    # --motion-scale 2 (the default): pass 0 after a camera command is drawn
+    # in 2x2 blocks; pass 0 of the first picture (no move) is not
+    def blocky(path):
+        w, h, px = png_pixels(path)
+        for y in range(0, h - 1, 2):
+            for x in range(0, w - 1, 2):
+                q = px[(y * w + x) * 4:(y * w + x) * 4 + 4]
+                for dy, dx in ((0, 1), (1, 0), (1, 1)):
+                    o = ((y + dy) * w + x + dx) * 4
+                    if px[o:o + 4] != q:
+                        return False
+        return True
+    p1 = os.path.join(out, 'tile_c0_r0_00001_p0.png')
+    p0 = os.path.join(out, 'tile_c0_r0_00000_p0.png')
+    if os.path.exists(p1) and os.path.exists(p0):
+        check(blocky(p1) and not blocky(p0),
+              'motion scale: pass 0 after the orbit in 2x2 blocks, the first picture\'s not')
+        # snapshot of the current complete picture
     check(s.ask({'snapshot': 'snap'}) == {'ok': True}, 'snapshot answered ok')
     a = s.ask({'stats': True})
     snap = os.path.join(out, 'snap_c0_r0.png')
@@ -187,6 +204,26 @@ def session(mode, out, csvpath, cmd):
     a = wait_frame(s, 3)
     fetched = sum(int(r['ram_misses']) + int(r['dev_misses']) for r in a['ranks'])
     check(fetched == 0, 'sampling change: %d bricks fetched or uploaded (want 0)' % fetched)
+    # recording the steered camera, and a clip box
+    rec = os.path.join(out, 'rec.json')
+    check(s.ask({'record': rec}) == {'ok': True}, 'record answered ok')
+    pics = s.ask({'stats': True})['pictures']
+    check(s.ask({'clip': {'box': [0, 0, 0, 64, 128, 128]}}) == {'ok': True}, 'clip answered ok')
+    wait_frame(s, pics)
+    check(s.ask({'orbit': {'azimuth': -10}}) == {'ok': True}, 'orbit while recording')
+    wait_frame(s, pics + 1)
+    check(s.ask({'record': None}) == {'ok': True}, 'record stopped')
+    ok = False
+    try:
+        keys = json.load(open(rec))['keyframes']
+        ok = len(keys) >= 2 and keys[0]['time'] == 0 and keys[-1]['time'] == 1
+    except (OSError, ValueError, KeyError):
+        pass
+    check(ok, 'the recording is a --path file with keyframes from 0 to 1')
+    fc = os.path.join(out, 'tile_c0_r0_%05d.png' % pics)
+    check(os.path.exists(fc) and png_pixels(fc)[2] != png_pixels(f1)[2], 'the clipped picture differs')
+    check(s.ask({'clip': {'box': None}}) == {'ok': True}, 'clip removed')
+    wait_frame(s, pics + 2)
     # malformed lines: each an error, the session goes on
     bad = ['', 'not json', '{', '[]', '42', '{"orbit":5}', '{"zoom":"x"}', '{"zoom":NaN}',
            '{"zoom":1e400}', '{"zoom":0}', '{"sampling":-1}', '{"lod_error":1e9}',

@@ -108,7 +108,7 @@ if run 4 $B --out "$T/big4" --ram-mem 16M --device-mem 8M --stats "$T/big4.csv" 
   same_big=1
   for f in "$T/big1"/*.png; do cmp -s "$f" "$T/big4/$(basename "$f")" || same_big=0; done
   [ $same_big = 1 ] && ok "512^3, 4 ranks, 16M RAM + 8M device each: identical to 1 rank" || bad "512^3 budgets: images differ"
-  anon=$(sh tools/csvcol.sh "$T/big4.csv" anon_rss_mib | awk '$1 > m {m = $1} END {print m + 0}')
+  anon=$(sh tools/csvcol.sh "$T/big4.csv" anon_rss_peak_mib | awk '$1 > m {m = $1} END {print m + 0}')
   peak=$(sh tools/csvcol.sh "$T/big4.csv" peak_rss_mib | awk '$1 > m {m = $1} END {print m + 0}')
   gets=$(sh tools/csvcol.sh "$T/big4.csv" remote_gets | awk '{g += $1} END {print g + 0}')
   lim=$((16 + 8 + OVERHEAD_MIB))

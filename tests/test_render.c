@@ -97,6 +97,12 @@ static void test_accuracy_against_reference(void **state)
             {"brick-face", 0, 0, 0, 1, {face, -30, 20.5}, {face, 20, 20.5}},
         };
         struct tf tf = the_tf(s, "rainbow");
+        /* PSNR (dB) measured at sampling 1, 2, 4, 8 per scene and camera */
+        static const double measured[2][5][4] = {
+            {{39.6, 49.5, 49.8, 63.4}, {29.4, 34.5, 42.2, 50.3}, {31.1, 33.3, 46.4, 48.7},
+             {36.2, 43.7, 51.0, 57.9}, {34.9, 36.8, 43.1, 49.2}},
+            {{41.6, 52.0, 64.3, 77.8}, {45.2, 54.5, 62.0, 68.5}, {42.8, 52.9, 61.4, 68.4},
+             {24.7, 41.5, 54.3, 63.0}, {36.0, 43.5, 55.7, 66.9}}};
         for (size_t c = 0; c < sizeof cams / sizeof cams[0]; c++) {
             struct view v;
             make_view(s, &cams[c], 48, 40, &v);
@@ -115,11 +121,12 @@ static void test_accuracy_against_reference(void **state)
             print_message("%-18s %-10s PSNR s1 %.1f s2 %.1f s4 %.1f s8 %.1f dB; alpha sum %.2f %.2f %.2f %.2f ref %.2f\n",
                           scenes[k].spec, cams[c].name, p[0], p[1], p[2], p[3], a[0], a[1], a[2],
                           a[3], alpha_sum(ref));
-            /* thresholds from the measured table in the README (PoCL, this
-             * code): the worst case at sampling 1 was 24.7 dB (demo, eye
-             * inside), at sampling 4 42.2 dB (ML, oblique) */
-            assert_true(p[0] >= 23.0);
-            assert_true(p[2] >= 41.0);
+            /* floors 3 dB under what each case measures (PoCL, this code;
+             * README's accuracy table) */
+            for (int r = 0; r < 4; r++)
+                if (p[r] < measured[k][c][r] - 3.0)
+                    fail_msg("%s %s sampling %g: %.1f dB, measured %.1f", scenes[k].spec,
+                             cams[c].name, rates[r], p[r], measured[k][c][r]);
             assert_true(p[2] > p[0]);
             assert_true(p[3] > p[1]);
             /* opacity correction keeps the intensity independent of the rate */
@@ -147,7 +154,10 @@ static void test_image_and_buffer_bricks(void **state)
     struct image *b = render(s, &tf, &v, 0, 0, 48, 40, &img, NULL);
     double d = max_abs(a, b);
     print_message("image vs buffer: max abs %g, PSNR %.1f dB\n", d, psnr(a, b));
-    assert_true(d <= 2e-3);
+    /* measured 8.3e-7 on PoCL (both forms run in float there); a GPU's
+     * texture unit interpolates with 8-bit weights: tools/gpu_check.sh
+     * allows 4e-3 on hardware */
+    assert_true(d <= 1e-5);
     image_free(a);
     image_free(b);
     tf_free(&tf);

@@ -73,7 +73,11 @@ kill_rank "mpirun np=2 kill rank 0" 2 0 "$T/k20" sh tools/mpirun.sh 2 $K
 
 # ---- 2. an unwritable output directory ------------------------------------------
 
-R="$REND --store $T/g --wall 2x2 --camera orbit:elevation=20 --tf rainbow --frames 2 --quiet"
+# the renderer and the launcher copied beside the data, so that nobody
+# needs no access to the checkout
+cp "$REND" "$T/brickwall-render"
+cp tools/mpirun.sh "$T/mpirun.sh"
+R="$T/brickwall-render --store $T/g --wall 2x2 --camera orbit:elevation=20 --tf rainbow --frames 2 --quiet"
 mkdir -p "$T/ro" "$T/rw" "$T/home"
 as_user=""
 if [ "$(id -u)" = 0 ]; then
@@ -85,7 +89,7 @@ if [ "$(id -u)" = 0 ]; then
 else
   chmod 555 "$T/ro"
 fi
-$as_user timeout 120 sh tools/mpirun.sh 2 $R --out "$T/ro" > "$T/ro.log" 2>&1
+( cd "$T" && $as_user timeout 120 sh "$T/mpirun.sh" 2 $R --out "$T/ro" ) > "$T/ro.log" 2>&1
 rc=$?
 lines=$(grep 'brickwall-render:' "$T/ro.log")
 nl=$(printf '%s\n' "$lines" | grep -c .)
@@ -99,7 +103,7 @@ elif [ -n "$(ls -A "$T/ro")" ]; then
 else
   ok "unwritable --out (exit $rc, $(printf '%s\n' "$lines" | head -n 1 | cut -c1-150))"
 fi
-$as_user timeout 120 sh tools/mpirun.sh 2 $R --out "$T/rw/out" --stats "$T/ro/stats.csv" > "$T/ros.log" 2>&1
+( cd "$T" && $as_user timeout 120 sh "$T/mpirun.sh" 2 $R --out "$T/rw/out" --stats "$T/ro/stats.csv" ) > "$T/ros.log" 2>&1
 rc=$?
 why=$(one_line "$T/ros.log" "$T/ro/stats.csv" "Permission denied")
 if [ $rc -eq 0 ] || [ $rc -ge 124 ]; then

@@ -36,7 +36,13 @@
  * same bits from every launch that covers it.
  *
  * The TF table buffer holds tf_n + 1 entries: the host repeats the last one,
- * so entry i + 1 is always readable and the inner loop needs no min().
+ * so entry i + 1 is always readable and the inner loop needs no min().  The
+ * pre-integration table (classify = BW_CLASSIFY_PRE) likewise holds tf_n + 1
+ * rows of tf_n + 1 entries, so (i + 1, j + 1) is always readable.
+ *
+ * Classification and jitter (shared.h) are uniform per launch: post with no
+ * jitter runs the same float operations as before they existed (o = 0 adds
+ * exact zeros), so its pictures keep their bits.
  * A buffer brick is followed by 4 zero bytes (cl.c), so the 32-bit word at
  * any voxel (the voxel and its +x neighbour) is readable.
  */
@@ -134,6 +140,20 @@ static inline void bw_slab(float e, float d, float lo, float hi, float *tin,
     }
 }
 
+/* 1 when the ray leaves the slab [lo, hi) of one axis at exactly tout and
+ * that face is on the outer boundary (bit lo_bit for lo, lo_bit << 1 for
+ * hi, shared.h's outer): the same float operations as bw_slab(), so equal
+ * exactly when this face ended the ray's passage. */
+static inline int bw_exits(float e, float d, float lo, float hi, int outer,
+                           int lo_bit, float tout)
+{
+    if (d > 0.0f)
+        return (outer & (lo_bit << 1)) && (hi - e) / d == tout;
+    if (d < 0.0f)
+        return (outer & lo_bit) && (lo - e) / d == tout;
+    return 0;
+}
+
 /* Narrows [*tin, *tout) to the part of the ray inside the clip planes. */
 static inline void bw_clip(const bw_brick_params *p, float3 eye, float3 d,
                            float *tin, float *tout, int *miss)
@@ -148,6 +168,20 @@ static inline void bw_clip(const bw_brick_params *p, float3 eye, float3 d,
         else if (ne < 0.0f)
             *miss = 1;
     }
+}
+
+/* 1 when a clip plane ends the ray's passage at exactly tout (bw_clip()'s
+ * operations). */
+static inline int bw_clip_exits(const bw_brick_params *p, float3 eye, float3 d,
+                                float tout)
+{
+    for (int c = 0; c < p->nclip; c++) {
+        float3 n = (float3)(p->clip[c][0], p->clip[c][1], p->clip[c][2]);
+        float nd = dot(n, d), ne = dot(n, eye) + p->clip[c][3];
+        if (nd < 0.0f && -ne / nd == tout)
+            return 1;
+    }
+    return 0;
 }
 
 /* The brick value (stored units) at depth t of the ray: u = u0 + t du in
@@ -206,9 +240,23 @@ static inline float bw_value(BW_BRICK_ARG brick, float t, float3 u0,
 }
 #endif
 
+/* Pre-integration lookup (shared.h): bilinear in the table at (front index
+ * xf, back index xb), both already clamped to [0, tf_n - 1]; n1 = tf_n + 1
+ * is the row stride. */
+static inline float4 bw_preint(__global const float4 *tf, int n1, float xf,
+                               float xb)
+{
+    int ef = (int)xf, eb = (int)xb;
+    float ff = xf - (float)ef;
+    int e = eb * n1 + ef;
+    float4 r0 = mix(tf[e], tf[e + 1], ff);
+    float4 r1 = mix(tf[e + n1], tf[e + n1 + 1], ff);
+    return mix(r0, r1, xb - (float)eb);
+}
+
 __kernel void bw_render(__global float4 *tile, BW_BRICK_ARG brick,
                         __global const float4 *tf, const bw_brick_params p,
-                        __global float2 *state)
+                        __global float4 *state)
 {
     int gx = (int)get_global_id(0);
     int gy = (int)get_global_id(1);
@@ -245,24 +293,34 @@ __kernel void bw_render(__global float4 *tile, BW_BRICK_ARG brick,
     if (miss || !(tin < tout) || !(p.dz > 0.0f))
         return;
 
-    float kf0 = ceil(tin / p.dz);
-    float kf1 = ceil(tout / p.dz);
+    /* the pixel's lattice offset (shared.h); 0 without jitter */
+    float jit = 0.0f;
+    if (p.jitter > 0.0f) {
+        int istep = (int)step;
+        jit = p.jitter * bw_jitter_frac(p.tile_x0 + i * istep,
+                                        p.tile_y0 + j * istep);
+    }
+    float kf0 = ceil((tin - jit) / p.dz);
+    float kf1 = ceil((tout - jit) / p.dz);
     if (!(kf1 - kf0 <= BW_MAX_SAMPLES))
         kf1 = kf0 + BW_MAX_SAMPLES;
     int ks = max(p.kstride, 1);
     if (!(kf1 * (float)ks <= BW_MAX_K)) {   /* k*ks must stay an int */
-        state[pix] = (float2)(-1.0f, 0.0f);
+        state[pix] = (float4)(-1.0f, 0.0f, 0.0f, 0.0f);
         return;
     }
     int k0 = (int)kf0, k1 = (int)kf1;
     /* The first sample's length (shared.h): from the last sample of the
      * brick drawn just before on this ray, when this brick starts where
-     * that one ended. */
-    float2 st = state[pix];
+     * that one ended; that sample's value is the front of the first
+     * pre-integrated segment.  The new state's value is filled in after
+     * the loop. */
+    float4 st = state[pix];
     int adjacent = st.x == tin;
     int w0 = adjacent ? k0 * ks - as_int(st.y) : ks;
-    state[pix] = k1 > k0 ? (float2)(tout, as_float((k1 - 1) * ks))
-                         : (float2)(adjacent ? tout : -1.0f, st.y);
+    int pre = p.classify == BW_CLASSIFY_PRE;
+    float4 nst = k1 > k0 ? (float4)(tout, as_float((k1 - 1) * ks), st.z, st.w)
+                         : (float4)(adjacent ? tout : -1.0f, st.y, st.z, st.w);
 
     /* Per-ray constants, hoisted out of the loop.  The sample position in
      * voxel units is (eye + t d - origin) * inv_voxel, evaluated as
@@ -298,23 +356,63 @@ __kernel void bw_render(__global float4 *tile, BW_BRICK_ARG brick,
 #else
 #define BW_VALUE(t) bw_value(brick, (t), u0, du, ulo, um, cm, sy, sz, ox, oy, oz)
 #endif
+    /* Pre-integration's first segment (shared.h) starts at the ray's front
+     * node: the previous sample (value and depth in the state), or where
+     * the ray starts -- here, or where the state says (a brick before that
+     * took no sample on the ray). */
+    int n1 = p.tf_n + 1;
+    float vf = st.z, tnode = st.w;
+    if (pre && !(adjacent && as_int(st.y) >= 0)) {
+        tnode = adjacent ? st.w : tin;
+        vf = adjacent ? st.z : BW_VALUE(tin);
+        ratio0 = ratio * fmax(((float)k0 * dz + jit - tnode) / dz, 0.0f);
+        nst = k1 > k0 ? nst : (float4)(tout, as_float(-1), vf, tnode);
+    }
     /* Software-pipelined by one sample: the brick value of sample k+1 is
      * fetched while sample k goes through the table and the compositing, so
      * the two dependency chains overlap.  The extra fetch past the last
      * sample reads inside the brick (u is clamped) and is dropped. */
-    float v = BW_VALUE((float)k0 * dz);
+    float v = BW_VALUE((float)k0 * dz + jit);
     for (int k = k0; k < k1; k++) {
-        float vn = BW_VALUE((float)(k + 1) * dz);
+        float vn = BW_VALUE((float)(k + 1) * dz + jit);
         float x = clamp((v - tflo) * tfsc, 0.0f, tfmax);
-        int e = (int)x;
-        float4 ent = mix(tf[e], tf[e + 1], x - (float)e);
+        float4 ent;
+        if (pre) {
+            ent = bw_preint(tf, n1, clamp((vf - tflo) * tfsc, 0.0f, tfmax), x);
+        } else {
+            int e = (int)x;
+            ent = mix(tf[e], tf[e + 1], x - (float)e);
+        }
         float a = bw_alpha(ent.w, k == k0 ? ratio0 : ratio);
         float w = (1.0f - acc.w) * a;
         acc += w * (float4)(ent.xyz, 1.0f);
         if (acc.w >= ert)
             break;
+        vf = v;
         v = vn;
     }
+    /* after a whole brick vf is its last sample's value (a ray that
+     * stopped is never drawn again, so its state no longer matters) */
+    if (k1 > k0) {
+        nst.z = vf;
+        tnode = (float)(k1 - 1) * dz + jit;
+        nst.w = tnode;
+    }
+    /* Pre: where the ray leaves the outer box or a clip plane here, the
+     * segment from its last node to that exit is drawn too, so every ray
+     * is integrated over exactly [entry, exit] (shared.h). */
+    if (pre && acc.w < ert &&
+        (bw_exits(eye.x, d.x, p.owner_lo[0], p.owner_hi[0], p.outer, 1, tout) ||
+         bw_exits(eye.y, d.y, p.owner_lo[1], p.owner_hi[1], p.outer, 4, tout) ||
+         bw_exits(eye.z, d.z, p.owner_lo[2], p.owner_hi[2], p.outer, 16, tout) ||
+         bw_clip_exits(&p, eye, d, tout))) {
+        float vb = BW_VALUE(tout);
+        float4 ent = bw_preint(tf, n1, clamp((vf - tflo) * tfsc, 0.0f, tfmax),
+                               clamp((vb - tflo) * tfsc, 0.0f, tfmax));
+        float a = bw_alpha(ent.w, ratio * fmax((tout - tnode) / dz, 0.0f));
+        acc += (1.0f - acc.w) * a * (float4)(ent.xyz, 1.0f);
+    }
+    state[pix] = nst;
     tile[pix] = acc;
 }
 
@@ -472,6 +570,25 @@ static inline void bw_tf_lookup(__global const float4 *tf, bw_vi e, bw_vf f,
 #endif
 }
 
+/* The pre-integration table's entries at (front index xf, back index xb)
+ * of each lane, bilinear, as (r, g, b, L) vectors: two rows of
+ * bw_tf_lookup(); n1 = tf_n + 1 is the row stride. */
+static inline void bw_preint16(__global const float4 *tf, int n1, bw_vf xf,
+                               bw_vf xb, bw_vf *r, bw_vf *g, bw_vf *b,
+                               bw_vf *L)
+{
+    bw_vi ef = convert_int16(xf), eb = convert_int16(xb);
+    bw_vf ff = xf - convert_float16(ef), fb = xb - convert_float16(eb);
+    bw_vi e = eb * n1 + ef;
+    bw_vf r0, g0, b0, L0, r1, g1, b1, L1;
+    bw_tf_lookup(tf, e, ff, &r0, &g0, &b0, &L0);
+    bw_tf_lookup(tf, e + n1, ff, &r1, &g1, &b1, &L1);
+    *r = bw_lerp(r0, r1, fb);
+    *g = bw_lerp(g0, g1, fb);
+    *b = bw_lerp(b0, b1, fb);
+    *L = bw_lerp(L0, L1, fb);
+}
+
 /* As bw_slab() above, per lane: the eye is the same for every lane, so
  * whether it lies in the slab is one test. */
 static inline void bw_slab16(float e, bw_vf d, float lo, float hi,
@@ -484,6 +601,18 @@ static inline void bw_slab16(float e, bw_vf d, float lo, float hi,
     *tout = select(*tout, fmin(*tout, fmax(t1, t2)), nz);
     if (!(e >= lo && e < hi))
         *miss |= ~nz;
+}
+
+/* As bw_exits() above, per lane. */
+static inline bw_vi bw_exits16(float e, bw_vf d, float lo, float hi, int outer,
+                               int lo_bit, bw_vf tout)
+{
+    bw_vi r = (bw_vi)(0);
+    if (outer & (lo_bit << 1))
+        r |= (d > 0.0f) & ((hi - e) / d == tout);
+    if (outer & lo_bit)
+        r |= (d < 0.0f) & ((lo - e) / d == tout);
+    return r;
 }
 
 static inline int bw_hmin(bw_vi v)
@@ -500,6 +629,21 @@ static inline int bw_hmax(bw_vi v)
     int4 b = max(a.lo, a.hi);
     int2 c = max(b.lo, b.hi);
     return max(c.x, c.y);
+}
+
+/* As bw_clip_exits() above, per lane. */
+static inline bw_vi bw_clip_exits16(const bw_brick_params *p, bw_vf dx,
+                                    bw_vf dy, bw_vf dz, bw_vf tout)
+{
+    bw_vi r = (bw_vi)(0);
+    for (int c = 0; c < p->nclip; c++) {
+        float nx = p->clip[c][0], ny = p->clip[c][1], nz = p->clip[c][2];
+        bw_vf nd = nx * dx + ny * dy + nz * dz;
+        float ne = nx * p->eye[0] + ny * p->eye[1] + nz * p->eye[2] +
+                   p->clip[c][3];
+        r |= (nd < 0.0f) & (-ne / nd == tout);
+    }
+    return r;
 }
 
 /* As bw_clip() above, per lane. */
@@ -521,7 +665,7 @@ static inline void bw_clip16(const bw_brick_params *p, bw_vf dx, bw_vf dy,
 
 __kernel void bw_render(__global float4 *tile, __global const BW_VOXEL *brick,
                         __global const float4 *tf, const bw_brick_params p,
-                        __global float2 *state)
+                        __global float4 *state)
 {
     int bx = (int)get_global_id(0) * BW_PACKET_W;
     int by = (int)get_global_id(1) * BW_PACKET_H;
@@ -571,44 +715,25 @@ __kernel void bw_render(__global float4 *tile, __global const BW_VOXEL *brick,
 
     float dz = p.dz;
     int ks = max(p.kstride, 1);
-    bw_vf kf0 = ceil(tin / dz);
-    bw_vf kf1 = ceil(tout / dz);
+    /* each lane's lattice offset (shared.h); 0 without jitter */
+    bw_vf jit = (bw_vf)(0.0f);
+    if (p.jitter > 0.0f) {
+        int istep = (int)step;
+        int qx[BW_LANES], qy[BW_LANES];
+        float ja[BW_LANES];
+        vstore16(p.tile_x0 + i * istep, 0, qx);
+        vstore16(p.tile_y0 + j * istep, 0, qy);
+        for (int l = 0; l < BW_LANES; l++)
+            ja[l] = p.jitter * bw_jitter_frac(qx[l], qy[l]);
+        jit = vload16(0, ja);
+    }
+    bw_vf kf0 = ceil((tin - jit) / dz);
+    bw_vf kf1 = ceil((tout - jit) / dz);
     kf1 = select(kf0 + BW_MAX_SAMPLES, kf1, kf1 - kf0 <= BW_MAX_SAMPLES);
     bw_vi big = live & (kf1 * (float)ks > BW_MAX_K);   /* k*ks must stay an int */
     live &= ~big;
     bw_vi k0 = convert_int16(select((bw_vf)(0.0f), kf0, live));
     bw_vi k1 = convert_int16(select((bw_vf)(0.0f), kf1, live));
-
-    /* The per-pixel LOD state and the first sample's length (shared.h),
-     * lane by lane as in the one-pixel kernel. */
-    int k0a[BW_LANES], k1a[BW_LANES], bga[BW_LANES], w0a[BW_LANES];
-    float tia[BW_LANES], toa[BW_LANES];
-    vstore16(k0, 0, k0a);
-    vstore16(k1, 0, k1a);
-    vstore16(live, 0, la);
-    vstore16(big, 0, bga);
-    vstore16(tin, 0, tia);
-    vstore16(tout, 0, toa);
-    for (int l = 0; l < BW_LANES; l++) {
-        w0a[l] = ks;
-        if (bga[l]) {
-            state[pa[l]] = (float2)(-1.0f, 0.0f);
-        } else if (la[l]) {
-            float2 st = state[pa[l]];
-            int adjacent = st.x == tia[l];
-            if (adjacent)
-                w0a[l] = k0a[l] * ks - as_int(st.y);
-            state[pa[l]] = k1a[l] > k0a[l]
-                               ? (float2)(toa[l], as_float((k1a[l] - 1) * ks))
-                               : (float2)(adjacent ? toa[l] : -1.0f, st.y);
-        }
-    }
-    bw_vi w0 = vload16(0, w0a);
-
-    int kmin = bw_hmin(select((bw_vi)(INT_MAX), k0, live));
-    int kmax = bw_hmax(select((bw_vi)(INT_MIN), k1, live));
-    if (kmin >= kmax)
-        return;
 
     /* Per-ray constants, as in the one-pixel kernel; u0 is the same for
      * every lane. */
@@ -619,9 +744,6 @@ __kernel void bw_render(__global float4 *tile, __global const BW_VOXEL *brick,
     bw_vf dux = dx * ix0, duy = dy * iy0, duz = dzv * iz0;
     float umx = (float)(p.dims[0] - 1), umy = (float)(p.dims[1] - 1);
     float umz = (float)(p.dims[2] - 1);
-    bw_vf ratio = p.ratio_scale * sqrt(dx * dx + dy * dy + dzv * dzv);
-    bw_vf ratio0 = select(ratio * (convert_float16(w0) / (float)ks), ratio,
-                          w0 == ks);
     float ulx = p.u_lo[0], uly = p.u_lo[1], ulz = p.u_lo[2];
     float tfmax = (float)(p.tf_n - 1), tflo = p.tf_lo, tfsc = p.tf_scale;
     /* Cell corner limit and neighbour steps as in the one-pixel kernel;
@@ -632,6 +754,90 @@ __kernel void bw_render(__global float4 *tile, __global const BW_VOXEL *brick,
     int sy = p.dims[0], sz = p.dims[0] * p.dims[1];
     int oy = p.dims[1] >= 2 ? sy : 0;
     int oz = p.dims[2] >= 2 ? sz : 0;
+    int pre = p.classify == BW_CLASSIFY_PRE, n1 = p.tf_n + 1;
+
+    /* The brick value at depth t of each lane (the one-pixel bw_value). */
+#define BW_VALUE16(t, v)                                                    \
+    do {                                                                    \
+        bw_vf ux = bw_clamp(fma((t), dux, u0x), ulx, umx);                  \
+        bw_vf uy = bw_clamp(fma((t), duy, u0y), uly, umy);                  \
+        bw_vf uz = bw_clamp(fma((t), duz, u0z), ulz, umz);                  \
+        bw_vi cx0 = min(convert_int16(ux), cmx);                            \
+        bw_vi cy0 = min(convert_int16(uy), cmy);                            \
+        bw_vi cz0 = min(convert_int16(uz), cmz);                            \
+        bw_vf fx = ux - convert_float16(cx0);                               \
+        bw_vf fy = uy - convert_float16(cy0);                               \
+        bw_vf fz = uz - convert_float16(cz0);                               \
+        bw_vi q = cx0 + cy0 * sy + cz0 * sz;                                \
+        bw_vf v00 = bw_pair(brick, q, fx), v10 = bw_pair(brick, q + oy, fx); \
+        bw_vf v01 = bw_pair(brick, q + oz, fx);                             \
+        bw_vf v11 = bw_pair(brick, q + oz + oy, fx);                        \
+        (v) = bw_lerp(bw_lerp(v00, v10, fy), bw_lerp(v01, v11, fy), fz);    \
+    } while (0)
+
+    /* The per-pixel LOD state and the first sample's length (shared.h),
+     * lane by lane as in the one-pixel kernel.  Pre-integration: each
+     * lane's front value for its first segment (vpa) and, for a lane with
+     * no previous sample, that segment's length from where its ray starts
+     * (r0a, in steps); the state's value is rewritten after the loop. */
+    int k0a[BW_LANES], k1a[BW_LANES], bga[BW_LANES], w0a[BW_LANES];
+    int fra[BW_LANES];
+    float tia[BW_LANES], toa[BW_LANES], vpa[BW_LANES], r0a[BW_LANES];
+    float jia[BW_LANES], vta[BW_LANES], tna[BW_LANES];
+    vstore16(k0, 0, k0a);
+    vstore16(k1, 0, k1a);
+    vstore16(live, 0, la);
+    vstore16(big, 0, bga);
+    vstore16(tin, 0, tia);
+    vstore16(tout, 0, toa);
+    if (pre) {
+        bw_vf vt;
+        BW_VALUE16(tin, vt);   /* where a ray starting here starts */
+        vstore16(vt, 0, vta);
+        vstore16(jit, 0, jia);
+    }
+    for (int l = 0; l < BW_LANES; l++) {
+        w0a[l] = ks;
+        fra[l] = 0;
+        vpa[l] = tna[l] = 0.0f;
+        r0a[l] = 1.0f;
+        if (bga[l]) {
+            state[pa[l]] = (float4)(-1.0f, 0.0f, 0.0f, 0.0f);
+        } else if (la[l]) {
+            float4 st = state[pa[l]];
+            int adjacent = st.x == tia[l];
+            if (adjacent)
+                w0a[l] = k0a[l] * ks - as_int(st.y);
+            float4 nst = k1a[l] > k0a[l]
+                             ? (float4)(toa[l], as_float((k1a[l] - 1) * ks), st.z, st.w)
+                             : (float4)(adjacent ? toa[l] : -1.0f, st.y, st.z, st.w);
+            vpa[l] = st.z;
+            tna[l] = st.w;
+            if (pre && !(adjacent && as_int(st.y) >= 0)) {
+                float tnode = adjacent ? st.w : tia[l];
+                vpa[l] = adjacent ? st.z : vta[l];
+                tna[l] = tnode;
+                r0a[l] = fmax(((float)k0a[l] * dz + jia[l] - tnode) / dz, 0.0f);
+                fra[l] = -1;
+                if (k1a[l] <= k0a[l])
+                    nst = (float4)(toa[l], as_float(-1), vpa[l], tnode);
+            }
+            state[pa[l]] = nst;
+        }
+    }
+    bw_vi w0 = vload16(0, w0a);
+    bw_vf vp = vload16(0, vpa);
+
+    int kmin = bw_hmin(select((bw_vi)(INT_MAX), k0, live));
+    int kmax = bw_hmax(select((bw_vi)(INT_MIN), k1, live));
+    if (kmin >= kmax && !(pre && bw_any(live)))
+        return;   /* (pre: a ray may still end here, see below) */
+
+    bw_vf ratio = p.ratio_scale * sqrt(dx * dx + dy * dy + dzv * dzv);
+    bw_vf ratio0 = select(ratio * (convert_float16(w0) / (float)ks), ratio,
+                          w0 == ks);
+    if (pre)
+        ratio0 = select(ratio0, ratio * vload16(0, r0a), vload16(0, fra));
 
     for (int k = kmin; k < kmax; k++) {
         bw_vi go = (k < k1) & (A < ert);
@@ -641,26 +847,21 @@ __kernel void bw_render(__global float4 *tile, __global const BW_VOXEL *brick,
                 break;
             continue;
         }
-        bw_vf t = (bw_vf)((float)k * dz);
-        bw_vf ux = bw_clamp(fma(t, dux, u0x), ulx, umx);
-        bw_vf uy = bw_clamp(fma(t, duy, u0y), uly, umy);
-        bw_vf uz = bw_clamp(fma(t, duz, u0z), ulz, umz);
-        bw_vi cx0 = min(convert_int16(ux), cmx);
-        bw_vi cy0 = min(convert_int16(uy), cmy);
-        bw_vi cz0 = min(convert_int16(uz), cmz);
-        bw_vf fx = ux - convert_float16(cx0);
-        bw_vf fy = uy - convert_float16(cy0);
-        bw_vf fz = uz - convert_float16(cz0);
-        bw_vi q = cx0 + cy0 * sy + cz0 * sz;
-        bw_vf v00 = bw_pair(brick, q, fx), v10 = bw_pair(brick, q + oy, fx);
-        bw_vf v01 = bw_pair(brick, q + oz, fx);
-        bw_vf v11 = bw_pair(brick, q + oz + oy, fx);
-        bw_vf v = bw_lerp(bw_lerp(v00, v10, fy), bw_lerp(v01, v11, fy), fz);
+        bw_vf t = (float)k * dz + jit;
+        bw_vf v;
+        BW_VALUE16(t, v);
 
         bw_vf x = bw_clamp((v - tflo) * tfsc, 0.0f, tfmax);
-        bw_vi e = convert_int16(x);
         bw_vf er, eg, eb, eL;
-        bw_tf_lookup(tf, e, x - convert_float16(e), &er, &eg, &eb, &eL);
+        if (pre) {
+            /* the front: the previous sample's value (or the ray's start) */
+            bw_preint16(tf, n1, bw_clamp((vp - tflo) * tfsc, 0.0f, tfmax), x,
+                        &er, &eg, &eb, &eL);
+            vp = select(vp, v, on);
+        } else {
+            bw_vi e = convert_int16(x);
+            bw_tf_lookup(tf, e, x - convert_float16(e), &er, &eg, &eb, &eL);
+        }
         bw_vf a = bw_alpha16(eL, select(ratio, ratio0, k == k0));
         bw_vf w = select((bw_vf)(0.0f), (1.0f - A) * a, on);
         R += w * er;
@@ -668,12 +869,50 @@ __kernel void bw_render(__global float4 *tile, __global const BW_VOXEL *brick,
         B += w * eb;
         A += w;
     }
+    /* Pre: the segment from each lane's last node to where its ray leaves
+     * the outer box or a clip plane in this brick (the one-pixel kernel's
+     * tail); the node: the last sample taken here, else the state's. */
+    bw_vf tn = vload16(0, tna);
+    if (pre) {
+        tn = select(tn, convert_float16(k1 - 1) * dz + jit, k1 > k0);
+        bw_vi fin = bw_exits16(p.eye[0], dx, p.owner_lo[0], p.owner_hi[0], p.outer, 1, tout) |
+                    bw_exits16(p.eye[1], dy, p.owner_lo[1], p.owner_hi[1], p.outer, 4, tout) |
+                    bw_exits16(p.eye[2], dzv, p.owner_lo[2], p.owner_hi[2], p.outer, 16,
+                               tout) |
+                    bw_clip_exits16(&p, dx, dy, dzv, tout);
+        fin &= live & (A < ert);
+        if (bw_any(fin)) {
+            bw_vf vb;
+            BW_VALUE16(tout, vb);
+            bw_vf er, eg, eb, eL;
+            bw_preint16(tf, n1, bw_clamp((vp - tflo) * tfsc, 0.0f, tfmax),
+                        bw_clamp((vb - tflo) * tfsc, 0.0f, tfmax), &er, &eg, &eb, &eL);
+            bw_vf a = bw_alpha16(eL, ratio * fmax((tout - tn) / dz, 0.0f));
+            bw_vf w = select((bw_vf)(0.0f), (1.0f - A) * a, fin);
+            R += w * er;
+            G += w * eg;
+            B += w * eb;
+            A += w;
+        }
+    }
+#undef BW_VALUE16
 
     vstore16(R, 0, acc[0]);
     vstore16(G, 0, acc[1]);
     vstore16(B, 0, acc[2]);
     vstore16(A, 0, acc[3]);
     vstore16(live, 0, la);
+    if (pre) {
+        /* the last sample's value, for the next brick's first segment (a
+         * lane that stopped is never drawn again) */
+        vstore16(vp, 0, vpa);
+        vstore16(tn, 0, tna);
+        for (int l = 0; l < BW_LANES; l++)
+            if (la[l] && k1a[l] > k0a[l]) {
+                state[pa[l]].z = vpa[l];
+                state[pa[l]].w = tna[l];
+            }
+    }
     for (int l = 0; l < BW_LANES; l++)
         if (la[l])
             tile[pa[l]] = (float4)(acc[0][l], acc[1][l], acc[2][l], acc[3][l]);

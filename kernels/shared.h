@@ -11,12 +11,14 @@
 
 #ifdef __OPENCL_VERSION__
 typedef int bw_i32;
+typedef uint bw_u32;
 typedef float bw_f32;
 #define BW_EXPM1 expm1
 #else
 #include <stdint.h>
 #include <math.h>
 typedef int32_t bw_i32;
+typedef uint32_t bw_u32;
 typedef float bw_f32;
 #define BW_EXPM1 expm1f
 #endif
@@ -59,6 +61,30 @@ typedef float bw_f32;
  * for every c < nclip (the box clip is already in owner_lo/hi).
  * pixel_step: tile pixel (i, j) is canvas point (tile_x0 + (i+0.5)*step,
  * tile_y0 + (j+0.5)*step); 0 means 1 (the coarse pixels drawn while moving).
+ *
+ * Classification.  classify = BW_CLASSIFY_POST: a sample of value v takes
+ * the 1D table's (r, g, b, L) at v (above).  BW_CLASSIFY_PRE: the table is
+ * the pre-integration table of tf.h (tf_n x tf_n entries over the same
+ * index rule, uploaded with one more row and column repeating the last, row
+ * stride tf_n + 1): a sample stands for the segment from the previous
+ * sample on its ray (value vf) to itself (value v), looked up bilinearly at
+ * (front vf, back v); its length correction is post's.  The previous
+ * sample's value comes from the per-pixel state when the brick follows the
+ * brick drawn before it; a ray's first sample, and the first after a gap (a
+ * skipped brick), has no previous sample and takes vf = v -- that one
+ * segment is classified as post-classification would.
+ * The per-pixel state is float4: (exit depth of the last brick drawn,
+ * finest index of its last sample (int bits), that sample's value, 0);
+ * (-1, 0, 0, 0) before the first brick.
+ *
+ * Jitter.  jitter > 0 is the finest lattice step in depth (dz / kstride);
+ * the pixel's samples then lie at t = k*dz + o, o = jitter *
+ * bw_jitter_frac(qx, qy) for the canvas pixel (qx, qy) = (tile_x0 + i*step,
+ * tile_y0 + j*step) -- the same offset in every tile, rank and brick, and
+ * the same world depth for every level, so the nested lattices stay nested
+ * (level sample k is finest sample k*kstride, shifted alike) and the length
+ * rule is unchanged; the brick takes the k with k*dz + o in [t_in, t_out).
+ * 0: no offset.
  */
 typedef struct {
     bw_f32 eye[4], dir[4], right[4], up[4];
@@ -75,10 +101,29 @@ typedef struct {
     bw_f32 u_lo[4];
     bw_f32 clip[6][4];
     bw_f32 pixel_step;
-    bw_i32 pad[3];
+    bw_i32 classify;
+    bw_f32 jitter;
+    bw_i32 outer;
 } bw_brick_params;
 
 #define BW_MAX_CLIP 6
+#define BW_CLASSIFY_POST 0
+#define BW_CLASSIFY_PRE 1
+
+/* A fixed pseudo-random fraction in [0, 1) for canvas pixel (x, y): the
+ * coordinates folded into one 32-bit word by two odd multipliers, then an
+ * xor-shift-multiply finaliser (every input bit reaches every output bit);
+ * the top 24 bits as a float, exact. */
+static inline bw_f32 bw_jitter_frac(bw_i32 x, bw_i32 y)
+{
+    bw_u32 h = (bw_u32)x * 0x9e3779b1u + (bw_u32)y * 0x85ebca77u;
+    h ^= h >> 16;
+    h *= 0x7feb352du;
+    h ^= h >> 15;
+    h *= 0x846ca68bu;
+    h ^= h >> 16;
+    return (bw_f32)(h >> 8) * (1.0f / 16777216.0f);
+}
 
 /* Opacity of a sample of length ratio*s0 whose TF opacity per s0 has
  * L = log1p(-alpha): 1 - (1-alpha)^ratio, exact for tiny alpha and any ratio

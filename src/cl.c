@@ -7,6 +7,11 @@
  *         bwcl_tile_read(); pixel (i, j) at j*w + i, row 0 at the top.
  *   tf    float4[n+1]: the table's (r, g, b, L) entries and the last entry
  *         once more, so the kernel may always read entry i+1.
+ *   preint float4[(n+1)*(n+1)]: the pre-integration table (tf.h), row j
+ *         (back value) at j*(n+1), the last column and the last row once
+ *         more; bound in tf's place by a launch with classify = pre.
+ *   state float4[w*h]: the per-pixel LOD state (shared.h), reset with the
+ *         tile.
  * A buffer brick is its payload followed by BWCL_BRICK_PAD zero bytes.
  *
  * A launch has one work item per pixel of the brick's rectangle, or with
@@ -34,6 +39,7 @@
 #include <assert.h>
 #include <errno.h>
 #include <limits.h>
+#include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -98,10 +104,12 @@ struct bwcl {
 
     cl_mem tf;
     int tf_n;
+    cl_mem preint;              /* the pre-integration table, or NULL */
+    int preint_n;
 
     cl_mem tile;
     size_t tile_cap;            /* bytes allocated */
-    cl_mem state;               /* float2 per pixel: the LOD state (shared.h) */
+    cl_mem state;               /* float4 per pixel: the LOD state (shared.h) */
     size_t state_cap;
     int tile_w, tile_h;         /* current tile; 0 before bwcl_tile_begin() */
 
@@ -491,6 +499,8 @@ void bwcl_destroy(struct bwcl *cl)
         clReleaseMemObject(cl->state);
     if (cl->tf)
         clReleaseMemObject(cl->tf);
+    if (cl->preint)
+        clReleaseMemObject(cl->preint);
     if (cl->kernel)
         clReleaseKernel(cl->kernel);
     if (cl->prog)
@@ -535,6 +545,35 @@ int bwcl_set_tf(struct bwcl *cl, const struct tf_table *t)
     return 0;
 }
 
+int bwcl_set_preint(struct bwcl *cl, const struct tf_preint *t)
+{
+    if (!t || !t->rgbl || t->n < 2 || t->n > 4096)
+        return bw_error(BW_EARG, "bwcl_set_preint: table size %d: must be in "
+                        "2..4096 per axis with entries", t ? t->n : 0);
+    size_t n = (size_t)t->n, n1 = n + 1;
+    float *host = malloc(n1 * n1 * 4 * sizeof *host);
+    if (!host)
+        return bw_error(BW_ENOMEM, "bwcl_set_preint: no memory for %zux%zu entries",
+                        n1, n1);
+    for (size_t j = 0; j < n1; j++) {
+        const float *row = t->rgbl + 4 * n * (j < n ? j : n - 1);
+        memcpy(host + 4 * n1 * j, row, 4 * n * sizeof *host);
+        memcpy(host + 4 * (n1 * j + n), row + 4 * (n - 1), 4 * sizeof *host);
+    }
+    cl_int err;
+    cl_mem m = clCreateBuffer(cl->ctx, CL_MEM_READ_ONLY | CL_MEM_COPY_HOST_PTR,
+                              n1 * n1 * 4 * sizeof *host, host, &err);
+    free(host);
+    if (err != CL_SUCCESS)
+        return cl_fail("clCreateBuffer", "pre-integration table", err);
+    /* Launches already queued keep the old table alive until they finish. */
+    if (cl->preint)
+        clReleaseMemObject(cl->preint);
+    cl->preint = m;
+    cl->preint_n = t->n;
+    return 0;
+}
+
 int bwcl_tile_begin(struct bwcl *cl, int w, int h)
 {
     if (w < 1 || h < 1 || (int64_t)w * h > INT_MAX)
@@ -555,7 +594,7 @@ int bwcl_tile_begin(struct bwcl *cl, int w, int h)
         }
         cl->tile_cap = bytes;
     }
-    size_t sbytes = bytes / 2;
+    size_t sbytes = bytes;   /* a float4 per pixel too */
     if (sbytes > cl->state_cap) {
         if (cl->state)
             clReleaseMemObject(cl->state);
@@ -569,7 +608,7 @@ int bwcl_tile_begin(struct bwcl *cl, int w, int h)
         cl->state_cap = sbytes;
     }
     static const cl_float zero[4] = {0, 0, 0, 0};
-    static const cl_float none[2] = {-1.0f, 0.0f};   /* no brick drawn yet */
+    static const cl_float none[4] = {-1.0f, 0.0f, 0.0f, 0.0f};   /* no brick drawn yet */
     err = clEnqueueFillBuffer(cl->queue, cl->tile, zero, sizeof zero, 0, bytes,
                               0, NULL, NULL);
     if (err == CL_SUCCESS)
@@ -608,9 +647,20 @@ int bwcl_draw(struct bwcl *cl, const struct devbrick *b,
         return bw_error(BW_EARG, "bwcl_draw: params tile %dx%d but the "
                         "current tile is %dx%d", p->tile_w, p->tile_h,
                         cl->tile_w, cl->tile_h);
-    if (!cl->tf || p->tf_n != cl->tf_n)
+    int pre = p->classify == BW_CLASSIFY_PRE;
+    if (p->classify != BW_CLASSIFY_POST && !pre)
+        return bw_error(BW_EARG, "bwcl_draw: params classify %d (%d post, %d pre)",
+                        p->classify, BW_CLASSIFY_POST, BW_CLASSIFY_PRE);
+    if (!pre && (!cl->tf || p->tf_n != cl->tf_n))
         return bw_error(BW_EARG, "bwcl_draw: params tf_n %d but the uploaded "
                         "TF table has %d entries", p->tf_n, cl->tf_n);
+    if (pre && (!cl->preint || p->tf_n != cl->preint_n))
+        return bw_error(BW_EARG, "bwcl_draw: params tf_n %d but the uploaded "
+                        "pre-integration table has %d entries per axis",
+                        p->tf_n, cl->preint_n);
+    if (!(p->jitter >= 0.0f) || !(p->jitter < INFINITY))
+        return bw_error(BW_EARG, "bwcl_draw: params jitter %g (want >= 0, finite)",
+                        (double)p->jitter);
     if (p->nclip < 0 || p->nclip > BW_MAX_CLIP || p->kstride < 0)
         return bw_error(BW_EARG, "bwcl_draw: params nclip %d (0..%d), kstride %d",
                         p->nclip, BW_MAX_CLIP, p->kstride);
@@ -635,7 +685,7 @@ int bwcl_draw(struct bwcl *cl, const struct devbrick *b,
     cl_int err;
     if ((err = clSetKernelArg(cl->kernel, 0, sizeof cl->tile, &cl->tile)) ||
         (err = clSetKernelArg(cl->kernel, 1, sizeof b->mem, &b->mem)) ||
-        (err = clSetKernelArg(cl->kernel, 2, sizeof cl->tf, &cl->tf)) ||
+        (err = clSetKernelArg(cl->kernel, 2, sizeof(cl_mem), pre ? &cl->preint : &cl->tf)) ||
         (err = clSetKernelArg(cl->kernel, 3, sizeof q, &q)) ||
         (err = clSetKernelArg(cl->kernel, 4, sizeof cl->state, &cl->state)))
         return cl_fail("clSetKernelArg", BWCL_KERNEL, err);

@@ -37,6 +37,10 @@ int bwcl_is_cpu(const struct bwcl *cl);
 
 /* Uploads the TF table (replacing any previous one). */
 int bwcl_set_tf(struct bwcl *cl, const struct tf_table *t);
+/* Uploads the pre-integration table (tf.h; replacing any previous one),
+ * which launches with params classify = BW_CLASSIFY_PRE read in the TF
+ * table's place.  0, -BW_EARG, -BW_ENOMEM or -BW_ECL. */
+int bwcl_set_preint(struct bwcl *cl, const struct tf_preint *t);
 /* Makes the w x h accumulation buffer current and clears it to 0. */
 int bwcl_tile_begin(struct bwcl *cl, int w, int h);
 /* Queues one launch drawing brick b with parameters p over p->rect. */

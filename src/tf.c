@@ -798,6 +798,168 @@ void tf_table_free(struct tf_table *t)
     memset(t, 0, sizeof *t);
 }
 
+/* ---- pre-integration table ---- */
+
+/*
+ * Prefix integrals over the 1D table's index coordinate x (entry e at x =
+ * e): on [e, e+1] the kernel's L and colour are linear, L = L_e + dL u and
+ * c = c_e + dc u (u = x - e), so
+ *   int L   = L_e u + dL u^2/2,
+ *   int c L = c_e L_e u + (c_e dL + dc L_e) u^2/2 + dc dL u^3/3,
+ *   int c   = c_e u + dc u^2/2,
+ * summed over whole entries into pl, pk, pc; outside [0, n-1] the end
+ * entries hold, so the integrals go on linearly.  Everything in double.
+ */
+struct prefix {
+    int n;
+    const float *rgbl;
+    double *pl, *pk, *pc;     /* pk, pc: 3 per entry */
+};
+
+static double floored_l(const struct prefix *q, int e)
+{
+    double L = q->rgbl[4 * e + 3];
+    return L < -TF_PREINT_LCAP ? -TF_PREINT_LCAP : L;
+}
+
+/* int_0^x of L, c L and c (c: 3 components) into il, ik[3], ic[3]. */
+static void prefix_at(const struct prefix *q, double x, double *il, double ik[3],
+                      double ic[3])
+{
+    int last = q->n - 1;
+    int inside = x > 0 && x < last;
+    /* the entry whose piece holds x, and x's offset u from it; beyond the
+     * ends the end entry is held (dL = dc = 0) */
+    int e = inside ? (int)x : x <= 0 ? 0 : last;
+    if (inside && e > last - 1)
+        e = last - 1;
+    double u = x - e;
+    double L = floored_l(q, e);
+    double dL = inside ? floored_l(q, e + 1) - L : 0;
+    *il = q->pl[e] + L * u + dL * u * u / 2;
+    for (int c = 0; c < 3; c++) {
+        double c0 = q->rgbl[4 * e + c];
+        double dc = inside ? q->rgbl[4 * (e + 1) + c] - c0 : 0;
+        ik[c] = q->pk[3 * e + c] + c0 * L * u + (c0 * dL + dc * L) * u * u / 2 +
+                dc * dL * u * u * u / 3;
+        ic[c] = q->pc[3 * e + c] + c0 * u + dc * u * u / 2;
+    }
+}
+
+/* The kernel's point value at x: clamped to [0, n-1], linear between
+ * entries (L floored). */
+static void point_at(const struct prefix *q, double x, double *L, double rgb[3])
+{
+    int last = q->n - 1;
+    if (!(x > 0))
+        x = 0;
+    if (x > last)
+        x = last;
+    int e = (int)x;
+    if (e > last - 1)
+        e = last > 0 ? last - 1 : 0;
+    double f = x - e;
+    int e1 = e < last ? e + 1 : e;
+    *L = floored_l(q, e) + (floored_l(q, e1) - floored_l(q, e)) * f;
+    for (int c = 0; c < 3; c++)
+        rgb[c] = q->rgbl[4 * e + c] + (q->rgbl[4 * e1 + c] - q->rgbl[4 * e + c]) * f;
+}
+
+int tf_preint_build(const struct tf_table *t, double lo, double hi, int n,
+                    struct tf_preint *p)
+{
+    struct prefix q = {0};
+    double *g = NULL;
+    int rc = 0;
+
+    memset(p, 0, sizeof *p);
+    if (!t || !t->rgbl || t->n < 1 || !(t->scale > 0) || !isfinite(t->lo))
+        return bw_error(BW_EARG, "tf_preint_build: 1D table of %d entries with scale "
+                        "%g: not a table", t ? t->n : 0, t ? (double)t->scale : 0.0);
+    if (n < 2 || n > 4096)
+        return bw_error(BW_EARG, "tf_preint_build: %d entries per axis: must be in "
+                        "2..4096", n);
+    if (!isfinite(lo) || !isfinite(hi) || !(lo < hi) || fabs(lo) > FLT_MAX ||
+        fabs(hi) > FLT_MAX)
+        return bw_error(BW_EARG, "tf_preint_build: value interval [%.15g, %.15g] must "
+                        "be finite and non-empty", lo, hi);
+    q.n = t->n;
+    q.rgbl = t->rgbl;
+    q.pl = malloc((size_t)t->n * sizeof *q.pl);
+    q.pk = malloc((size_t)t->n * 3 * sizeof *q.pk);
+    q.pc = malloc((size_t)t->n * 3 * sizeof *q.pc);
+    /* per grid point: x, int L, int c L (3), int c (3), L, c (3) */
+    g = malloc((size_t)n * 12 * sizeof *g);
+    p->rgbl = malloc((size_t)n * (size_t)n * 4 * sizeof *p->rgbl);
+    if (!q.pl || !q.pk || !q.pc || !g || !p->rgbl) {
+        rc = bw_error(BW_ENOMEM, "tf_preint_build: out of memory for a %dx%d table", n, n);
+        goto out;
+    }
+    q.pl[0] = 0;
+    for (int c = 0; c < 3; c++)
+        q.pk[c] = q.pc[c] = 0;
+    for (int e = 0; e + 1 < t->n; e++) {
+        double L = floored_l(&q, e), dL = floored_l(&q, e + 1) - L;
+        q.pl[e + 1] = q.pl[e] + L + dL / 2;
+        for (int c = 0; c < 3; c++) {
+            double c0 = t->rgbl[4 * e + c], dc = t->rgbl[4 * (e + 1) + c] - c0;
+            q.pk[3 * (e + 1) + c] = q.pk[3 * e + c] + c0 * L + (c0 * dL + dc * L) / 2 +
+                                    dc * dL / 3;
+            q.pc[3 * (e + 1) + c] = q.pc[3 * e + c] + c0 + dc / 2;
+        }
+    }
+    p->n = n;
+    p->lo = (float)lo;
+    p->scale = (float)((n - 1) / (hi - lo));
+    /* grid positions from the float lo and scale the kernel uses */
+    for (int i = 0; i < n; i++) {
+        double *gi = g + 12 * i;
+        double s = (double)p->lo + i / (double)p->scale;
+        gi[0] = (s - (double)t->lo) * (double)t->scale;
+        prefix_at(&q, gi[0], &gi[1], gi + 2, gi + 5);
+        point_at(&q, gi[0], &gi[8], gi + 9);
+    }
+    for (int j = 0; j < n; j++) {
+        const double *gb = g + 12 * j;
+        for (int i = 0; i < n; i++) {
+            const double *gf = g + 12 * i;
+            float *e = p->rgbl + 4 * ((size_t)j * (size_t)n + (size_t)i);
+            double L, rgb[3];
+            double dx = gb[0] - gf[0];
+            if (i == j || dx == 0) {
+                L = gf[8];
+                for (int c = 0; c < 3; c++)
+                    rgb[c] = gf[9 + c];
+            } else {
+                double dl = gb[1] - gf[1];
+                L = dl / dx;
+                for (int c = 0; c < 3; c++)
+                    rgb[c] = L < -1e-12 ? (gb[2 + c] - gf[2 + c]) / dl
+                                        : (gb[5 + c] - gf[5 + c]) / dx;
+            }
+            e[3] = (float)fmin(0.0, fmax(-TF_PREINT_LCAP, L));
+            for (int c = 0; c < 3; c++)
+                e[c] = (float)fmin(1.0, fmax(0.0, rgb[c]));
+        }
+    }
+out:
+    free(q.pl);
+    free(q.pk);
+    free(q.pc);
+    free(g);
+    if (rc)
+        tf_preint_free(p);
+    return rc;
+}
+
+void tf_preint_free(struct tf_preint *p)
+{
+    if (!p)
+        return;
+    free(p->rgbl);
+    memset(p, 0, sizeof *p);
+}
+
 double tf_correct_opacity(double a, double ratio)
 {
     if (a >= 1)

@@ -69,6 +69,50 @@ int tf_table_build(const struct tf *tf, enum bw_type stored, double map_lo,
                    double map_hi, struct tf_table *t);
 void tf_table_free(struct tf_table *t);
 
+/*
+ * Pre-integration table (Engel, Kraus and Ertl 2001) for the kernel's
+ * --classify pre.  Entry (i, j) describes a ray segment along which the
+ * stored value runs linearly from the front value f = lo + i/scale to the
+ * back value b = lo + j/scale, under the piecewise-linear TF of a 1D table t
+ * (the function post-classification samples: r, g, b, L linear between t's
+ * entries, held at its end entries beyond them).  rgbl[4(j n + i) + c]:
+ *   c = 3  Lbar, the mean of L over [f, b] (L(f) when f = b), from exact
+ *          prefix integrals of L: a segment of length ratio*s0 then has
+ *          opacity -expm1(ratio * Lbar), exactly (for a value linear along
+ *          it) at every length -- the table holds no sample length, and the
+ *          kernel corrects each sample's true length as post-classification
+ *          does;
+ *   c < 3  the segment's colour: the extinction-weighted mean colour
+ *          int c L / int L over [f, b] (the plain mean where the segment is
+ *          transparent), which the kernel premultiplies by the segment's
+ *          opacity.  This is the classic formula with its self-attenuation
+ *          term: exact for a colour constant along the segment; otherwise a
+ *          colour change inside a segment of optical depth D is weighted up
+ *          to tanh(D/4) (relative) away from the exact front-to-back
+ *          integral.
+ * L is floored at -TF_PREINT_LCAP (an opaque entry's TF_LMIN would swamp
+ * the prefix sums); any sample of at least 1/1000 of s0 saturates there.
+ */
+#define TF_PREINT_LCAP 1.0e5
+#define TF_PREINT_N8 256      /* entries per axis for u8 data: one per value */
+#define TF_PREINT_N16 1024    /* per axis for u16 data */
+
+struct tf_preint {
+    int n;                    /* entries per axis */
+    float lo, scale;          /* value of index i: lo + i/scale (stored units) */
+    float *rgbl;              /* n*n entries of (r, g, b, Lbar) */
+};
+
+/* Builds the n x n table of t over the stored-value interval [lo, hi] (lo
+ * < hi, finite; n in 2..4096): entry i at lo + i (hi - lo)/(n - 1), from the
+ * float lo and scale the kernel uses.  [lo, hi] should hold every value a
+ * sample can take (the kernel clamps to it, which shortens a segment that
+ * leaves it).  0, -BW_EARG (bad n, interval or table) or -BW_ENOMEM; on
+ * failure *p is empty (nothing to free). */
+int tf_preint_build(const struct tf_table *t, double lo, double hi, int n,
+                    struct tf_preint *p);
+void tf_preint_free(struct tf_preint *p);
+
 /* Opacity correction in float64: 1 - (1-a)^ratio, exact for tiny a and any
  * ratio; a = 1 gives 1. */
 double tf_correct_opacity(double a, double ratio);

@@ -98,16 +98,35 @@ static inline struct tf the_tf(const struct store *s, const char *preset)
 }
 
 struct rset { int level; double sampling; double ert; enum bwcl_bricks bricks; int skip; };
+/* Classification and jitter (render_opts); NULL where a call takes one:
+ * post, no jitter. */
+struct rmode { int classify, jitter, preint_n; };
 
-static inline struct image *render(struct store *s, const struct tf *tf, const struct view *v,
-                            int64_t x0, int64_t y0, int w, int h, const struct rset *rs,
-                            struct render_stats *st_out)
+static inline struct render_opts rset_opts(const struct rset *rs, const struct rmode *m,
+                                           size_t mem)
+{
+    struct render_opts o = {.level = rs->level, .sampling = rs->sampling, .ert = rs->ert,
+                            .device_mem = mem, .bricks = rs->bricks, .device = -1,
+                            .empty_skip = rs->skip};
+    if (m) {
+        o.classify = m->classify;
+        o.jitter = m->jitter;
+        o.preint_n = m->preint_n;
+    }
+    return o;
+}
+
+/* One tile at the fixed level of rs, classified and jittered as m says. */
+static inline struct image *render_mode(struct store *s, const struct tf *tf,
+                                        const struct view *v, int64_t x0, int64_t y0, int w,
+                                        int h, const struct rset *rs, const struct rmode *m,
+                                        struct render_stats *st_out)
 {
     struct fetcher *f = fetcher_create(s, 64u << 20, NULL);
     assert_non_null(f);
     struct brick_source src;
     fetcher_source(f, &src);
-    struct render_opts o = {rs->level, rs->sampling, rs->ert, 64u << 20, rs->bricks, -1, rs->skip};
+    struct render_opts o = rset_opts(rs, m, 64u << 20);
     struct renderer *r = renderer_create(s, &o, &src);
     if (!r)
         fail_msg("renderer_create: %s", bw_errmsg());
@@ -121,6 +140,13 @@ static inline struct image *render(struct store *s, const struct tf *tf, const s
     renderer_destroy(r);
     fetcher_destroy(f);
     return im;
+}
+
+static inline struct image *render(struct store *s, const struct tf *tf, const struct view *v,
+                            int64_t x0, int64_t y0, int w, int h, const struct rset *rs,
+                            struct render_stats *st_out)
+{
+    return render_mode(s, tf, v, x0, y0, w, h, rs, NULL, st_out);
 }
 
 static inline struct image *reference(struct store *s, const struct tf *tf, const struct view *v,
@@ -159,17 +185,19 @@ static inline double alpha_sum(const struct image *a)
 }
 
 /* One tile of pass `pass` (< 0: the deepest) of the cut c, built here with
- * parameters lp when build is set. */
-static inline struct image *render_pass(struct store *s, const struct tf *tf, const struct view *v,
-                                 int64_t x0, int64_t y0, int w, int h, const struct rset *rs,
-                                 const struct lod_params *lp, struct lod_cut *c, int pass,
-                                 struct render_stats *st_out)
+ * parameters lp when build is set; classified and jittered as m says. */
+static inline struct image *render_pass_mode(struct store *s, const struct tf *tf,
+                                             const struct view *v, int64_t x0, int64_t y0,
+                                             int w, int h, const struct rset *rs,
+                                             const struct rmode *m,
+                                             const struct lod_params *lp, struct lod_cut *c,
+                                             int pass, struct render_stats *st_out)
 {
     struct fetcher *f = fetcher_create(s, 256u << 20, NULL);
     assert_non_null(f);
     struct brick_source src;
     fetcher_source(f, &src);
-    struct render_opts o = {rs->level, rs->sampling, rs->ert, 256u << 20, rs->bricks, -1, rs->skip};
+    struct render_opts o = rset_opts(rs, m, 256u << 20);
     struct renderer *r = renderer_create(s, &o, &src);
     if (!r)
         fail_msg("renderer_create: %s", bw_errmsg());
@@ -189,6 +217,14 @@ static inline struct image *render_pass(struct store *s, const struct tf *tf, co
     renderer_destroy(r);
     fetcher_destroy(f);
     return im;
+}
+
+static inline struct image *render_pass(struct store *s, const struct tf *tf, const struct view *v,
+                                 int64_t x0, int64_t y0, int w, int h, const struct rset *rs,
+                                 const struct lod_params *lp, struct lod_cut *c, int pass,
+                                 struct render_stats *st_out)
+{
+    return render_pass_mode(s, tf, v, x0, y0, w, h, rs, NULL, lp, c, pass, st_out);
 }
 
 #endif

@@ -500,6 +500,253 @@ static void test_opacity_correction(void **state)
     assert_true(fabs(tf_correct_opacity(0.5, 2) - 0.75) < 1e-16);
 }
 
+/* ---- pre-integration ---- */
+
+/* The kernel's value of component c of table t at index coordinate x
+ * (clamped, linear between entries), in double; c = 3 is L floored as the
+ * pre-integration table floors it. */
+static double table_at(const struct tf_table *t, double x, int c)
+{
+    if (x < 0)
+        x = 0;
+    if (x > t->n - 1)
+        x = t->n - 1;
+    int e = (int)x;
+    if (e > t->n - 2)
+        e = t->n > 1 ? t->n - 2 : 0;
+    int e1 = e + 1 < t->n ? e + 1 : e;
+    double f = x - e, a = t->rgbl[4 * e + c], b = t->rgbl[4 * e1 + c];
+    if (c == 3) {
+        a = fmax(a, -TF_PREINT_LCAP);
+        b = fmax(b, -TF_PREINT_LCAP);
+    }
+    return a + (b - a) * f;
+}
+
+/* int L and int c L (c = 0..2, or 3 for L alone) over stored values [f, b]
+ * of t, by the midpoint rule with m steps (error O(1/m^2), here ~1e-12 of
+ * the integral): the independent check of the table's prefix integrals. */
+static double quad(const struct tf_table *t, double f, double b, int c, int m)
+{
+    double sum = 0, h = (b - f) / m;
+    for (int k = 0; k < m; k++) {
+        double s = f + (k + 0.5) * h;
+        double x = (s - t->lo) * t->scale;
+        double L = table_at(t, x, 3);
+        sum += c == 3 ? L : table_at(t, x, c) * L;
+    }
+    return sum * h;
+}
+
+/* A table of n entries at stored values lo + i/scale from f(i) -> r, g, b, L. */
+static struct tf_table table_of(int n, float lo, float scale,
+                                void (*f)(int i, float e[4]))
+{
+    struct tf_table t = {n, lo, scale, malloc(4 * (size_t)n * sizeof(float))};
+    assert_non_null(t.rgbl);
+    for (int i = 0; i < n; i++)
+        f(i, t.rgbl + 4 * i);
+    return t;
+}
+
+static const float *pre_at(const struct tf_preint *p, int front, int back)
+{
+    return p->rgbl + 4 * ((size_t)back * (size_t)p->n + (size_t)front);
+}
+
+static double pre_value(const struct tf_preint *p, int i)
+{
+    return (double)p->lo + i / (double)p->scale;
+}
+
+static void lin_entry(int i, float e[4])
+{
+    /* colour and L both linear in the index: the exact integrals are
+     * polynomials */
+    e[0] = 0.1f + 0.01f * (float)i;
+    e[1] = 0.9f - 0.01f * (float)i;
+    e[2] = 0.5f;
+    e[3] = -0.02f - 0.003f * (float)i;
+}
+
+/* Linear L and colour: Lbar is the mean of L, the colour int c L / int L,
+ * both known in closed form; the diagonal is the table itself. */
+static void test_preint_linear(void **state)
+{
+    (void)state;
+    struct tf_table t = table_of(65, 1000.0f, 0.01f, lin_entry);  /* values 1000..7400 */
+    struct tf_preint p;
+    assert_int_equal(tf_preint_build(&t, 1000.0, 7400.0, 33, &p), 0);
+    assert_int_equal(p.n, 33);
+    double worst_l = 0, worst_c = 0;
+    for (int j = 0; j < p.n; j++)
+        for (int i = 0; i < p.n; i++) {
+            double f = (pre_value(&p, i) - t.lo) * t.scale;   /* index units */
+            double b = (pre_value(&p, j) - t.lo) * t.scale;
+            const float *e = pre_at(&p, i, j);
+            double l0 = -0.02, l1 = -0.003, L, c[3];
+            double c0[3] = {0.1, 0.9, 0.5}, c1[3] = {0.01, -0.01, 0};
+            if (i == j) {
+                L = l0 + l1 * f;
+                for (int k = 0; k < 3; k++)
+                    c[k] = c0[k] + c1[k] * f;
+            } else {
+                double d1 = b - f, d2 = (b * b - f * f) / 2, d3 = (b * b * b - f * f * f) / 3;
+                double il = l0 * d1 + l1 * d2;
+                L = il / d1;
+                for (int k = 0; k < 3; k++)
+                    c[k] = (c0[k] * l0 * d1 + (c0[k] * l1 + c1[k] * l0) * d2 +
+                            c1[k] * l1 * d3) / il;
+            }
+            worst_l = fmax(worst_l, fabs(e[3] - L) / fabs(L));
+            for (int k = 0; k < 3; k++)
+                worst_c = fmax(worst_c, fabs(e[k] - c[k]));
+        }
+    print_message("linear TF: Lbar within %.2g (relative), colour within %.2g\n", worst_l,
+                  worst_c);
+    assert_true(worst_l < 1e-6);
+    assert_true(worst_c < 1e-6);
+    tf_preint_free(&p);
+    free(t.rgbl);
+}
+
+/* A spike in opacity (from a ParaView TF, through the kernel's 1D table)
+ * over a 16-bit window: every entry's Lbar times its value span is the
+ * integral of L over it, checked against an independent quadrature --
+ * also for segments that leave the 1D table's range (the end entries
+ * held) -- and a segment across the spike gets its opacity even though
+ * neither end sees any. */
+static void test_preint_spike(void **state)
+{
+    (void)state;
+    struct tf tf;
+    /* alpha 0 except a triangle 0.9 high, 0.02 of the range wide at 0.5 */
+    parse_text("[{\"RGBPoints\": [0, 1, 0, 0, 0.5, 0, 1, 0, 1, 0, 0, 1],"
+               " \"Points\": [0, 0, 0.5, 0, 0.49, 0, 0.5, 0, 0.5, 0.9, 0.5, 0,"
+               " 0.51, 0, 0.5, 0, 1, 0, 0.5, 0]}]", &tf);
+    tf_rescale(&tf, 20000, 40000);
+    struct tf_table t;
+    assert_int_equal(tf_table_build(&tf, BW_U16, 0, 65535, &t), 0);
+    struct tf_preint p;
+    /* the data's range wider than the TF's: 0..65535 */
+    assert_int_equal(tf_preint_build(&t, 0, 65535, 129, &p), 0);
+    double worst = 0;
+    for (int j = 0; j < p.n; j += 3)
+        for (int i = 0; i < p.n; i += 5) {
+            if (i == j)
+                continue;
+            double f = pre_value(&p, i), b = pre_value(&p, j);
+            double want = quad(&t, f, b, 3, 200000) / (b - f);
+            double got = pre_at(&p, i, j)[3];
+            worst = fmax(worst, fabs(got - want));
+        }
+    print_message("spike: Lbar within %.2g of the quadrature\n", worst);
+    assert_true(worst < 1e-6);
+    /* front above the spike, back below it (values 30720 and 29184 around
+     * 30000 +- 200): the ends are transparent, the segment is not */
+    int i = 60, j = 57;
+    assert_true(pre_value(&p, j) < 29800 && pre_value(&p, i) > 30200);
+    double xf = (pre_value(&p, i) - t.lo) * t.scale, xb = (pre_value(&p, j) - t.lo) * t.scale;
+    assert_true(table_at(&t, xf, 3) == 0 && table_at(&t, xb, 3) == 0);
+    double il = quad(&t, pre_value(&p, j), pre_value(&p, i), 3, 400000);
+    assert_true(il < -100);   /* the spike: L down to log1p(-0.9) over 400 values */
+    assert_true(fabs(pre_at(&p, i, j)[3] - il / (pre_value(&p, i) - pre_value(&p, j))) < 1e-6);
+    assert_true(pre_at(&p, j, i)[3] == pre_at(&p, i, j)[3]);   /* either direction */
+    /* its colour: the spike's, green (the TF is green at 0.5) */
+    assert_true(pre_at(&p, i, j)[1] > 0.95f && pre_at(&p, i, j)[0] < 0.05f);
+    tf_preint_free(&p);
+    tf_table_free(&t);
+    tf_free(&tf);
+}
+
+static void step_entry(int i, float e[4])
+{
+    /* entries 0..7 red and opaque-ish, 8..15 blue and transparent */
+    e[0] = i < 8 ? 1.0f : 0.0f;
+    e[1] = 0.0f;
+    e[2] = i < 8 ? 0.0f : 1.0f;
+    e[3] = i < 8 ? (float)log1p(-0.5) : 0.0f;
+}
+
+/* The colour is weighted by extinction: a segment from the red, absorbing
+ * half into the blue, transparent half is red; within the transparent
+ * half (no weight) it is the plain mean colour, blue.  u8 data: one entry
+ * per value, the diagonal exactly the 1D table (L floored), opaque
+ * entries at -TF_PREINT_LCAP, which still saturates a 1/1000-s0 sample. */
+static void test_preint_colour_and_u8(void **state)
+{
+    (void)state;
+    struct tf_table t = table_of(16, 0.0f, 1.0f, step_entry);
+    struct tf_preint p;
+    assert_int_equal(tf_preint_build(&t, 0, 15, 16, &p), 0);
+    /* over 2..14: int L = 5.5 L_red (2..7, and 7..8 falling to 0), of
+     * which the colour ramp 7..8 adds blue int u (1-u) L = L/6 */
+    const float *e = pre_at(&p, 2, 14);
+    assert_true(fabs(e[0] - (5 + 1.0 / 3) / 5.5) < 1e-6 && fabs(e[2] - 1 / 33.0) < 1e-6);
+    e = pre_at(&p, 14, 2);
+    assert_true(fabs(e[0] - (5 + 1.0 / 3) / 5.5) < 1e-6 && fabs(e[2] - 1 / 33.0) < 1e-6);
+    e = pre_at(&p, 9, 15);
+    assert_true(e[3] == 0.0f && e[2] == 1.0f && e[0] == 0.0f);
+    /* Lbar over 2..14: the red part 2..7.5 (L) and the ramp 7..8 */
+    double L = log1p(-0.5);
+    double want = (L * 5 + L / 2) / 12;   /* 2..7 at L, 7..8 falling to 0 */
+    assert_true(fabs(pre_at(&p, 2, 14)[3] - want) < 1e-6);
+    tf_preint_free(&p);
+    free(t.rgbl);
+
+    struct tf tf;
+    assert_int_equal(tf_parse("ct-bone", &tf), 0);
+    tf_rescale(&tf, 0, 255);
+    struct tf_table t8;
+    assert_int_equal(tf_table_build(&tf, BW_U8, 0, 255, &t8), 0);
+    assert_int_equal(tf_preint_build(&t8, 0, 255, TF_PREINT_N8, &p), 0);
+    assert_true(p.lo == 0.0f && p.scale == 1.0f && p.n == 256);
+    for (int i = 0; i < 256; i++) {
+        const float *d = pre_at(&p, i, i), *s = t8.rgbl + 4 * i;
+        for (int c = 0; c < 3; c++)
+            assert_true(d[c] == s[c]);
+        assert_true(d[3] == (float)fmax(s[3], -TF_PREINT_LCAP));
+    }
+    /* an opaque TF end: -LCAP, and a 1/1000 sample of it is opaque */
+    struct tf_table op = table_of(2, 0.0f, 1.0f, step_entry);
+    op.rgbl[3] = (float)TF_LMIN;
+    tf_preint_free(&p);
+    assert_int_equal(tf_preint_build(&op, 0, 1, 2, &p), 0);
+    assert_true(pre_at(&p, 0, 0)[3] == (float)-TF_PREINT_LCAP);
+    assert_true(bw_corrected_alpha(pre_at(&p, 0, 0)[3], 1e-3f) == 1.0f);
+    assert_true(fabs(pre_at(&p, 0, 1)[3] + TF_PREINT_LCAP / 2) < 1);
+    tf_preint_free(&p);
+    free(op.rgbl);
+    tf_table_free(&t8);
+    tf_free(&tf);
+}
+
+static void test_preint_errors(void **state)
+{
+    (void)state;
+    struct tf_table t = table_of(16, 0.0f, 1.0f, step_entry);
+    struct tf_preint p;
+    static const struct { double lo, hi; int n; const char *want; } bad[] = {
+        {0, 15, 1, "1 entries per axis"}, {0, 15, 4097, "4097 entries per axis"},
+        {15, 15, 16, "[15, 15] must be finite and non-empty"},
+        {15, 0, 16, "must be finite"}, {0, INFINITY, 16, "must be finite"},
+        {NAN, 1, 16, "must be finite"}, {0, 1e39, 16, "must be finite"},
+    };
+    for (size_t k = 0; k < sizeof bad / sizeof bad[0]; k++) {
+        int rc = tf_preint_build(&t, bad[k].lo, bad[k].hi, bad[k].n, &p);
+        if (rc != -BW_EARG || !strstr(bw_errmsg(), bad[k].want))
+            fail_msg("case %zu: rc %d, '%s', wanted '%s'", k, rc, bw_errmsg(), bad[k].want);
+        assert_null(p.rgbl);
+        assert_int_equal(p.n, 0);
+    }
+    struct tf_table none = {0, 0, 1, NULL};
+    assert_int_equal(tf_preint_build(&none, 0, 1, 16, &p), -BW_EARG);
+    assert_non_null(strstr(bw_errmsg(), "not a table"));
+    tf_preint_free(&p);
+    tf_preint_free(NULL);
+    free(t.rgbl);
+}
+
 static void test_malformed(void **state)
 {
     static const struct { const char *text, *want; } cases[] = {
@@ -574,6 +821,10 @@ int main(void)
         cmocka_unit_test(test_table_u8),
         cmocka_unit_test(test_table_edges),
         cmocka_unit_test(test_opacity_correction),
+        cmocka_unit_test(test_preint_linear),
+        cmocka_unit_test(test_preint_spike),
+        cmocka_unit_test(test_preint_colour_and_u8),
+        cmocka_unit_test(test_preint_errors),
         cmocka_unit_test(test_malformed),
     };
     return cmocka_run_group_tests(tests, scratch_setup, scratch_teardown);

@@ -12,9 +12,11 @@ tests/http.sh.  Standard library only (urllib).
 Every wait has a deadline: nothing here can hang a test run.
 """
 import array
+import atexit
 import json
 import os
 import re
+import signal
 import socket
 import subprocess
 import sys
@@ -50,6 +52,9 @@ class Renderer:
         self.t_end = time.time() + DEADLINE
         self.p = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
                                   stderr=subprocess.PIPE, bufsize=0)
+        # a failed check or the test's timeout must not leave it running
+        atexit.register(self._reap)
+        signal.signal(signal.SIGTERM, lambda *_: sys.exit(1))
         self.err = []
         self.http = self.control = None
         want_control = '--control' in cmd
@@ -70,6 +75,12 @@ class Renderer:
         self.drain = threading.Thread(target=self._drain, daemon=True)
         self.drain.start()
         self.base = 'http://127.0.0.1:%d' % self.http
+
+    def _reap(self):
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)   # a second one while reaping
+        if self.p.poll() is None:
+            self.p.kill()
+            self.p.wait()
 
     def _drain(self):
         for line in iter(self.p.stderr.readline, b''):

@@ -5,8 +5,10 @@
 
 #include "bw.h"
 
+#include <dirent.h>
 #include <errno.h>
 #include <fcntl.h>
+#include <signal.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -53,6 +55,47 @@ static void remember(const char *name, int folder)
     is_dir[nnames++] = folder;
 }
 
+/* Removes path and, if it is a folder, what it holds (two levels: the
+ * scratch layout). */
+static void remove_tree(const char *p, int depth)
+{
+    DIR *d = depth < 2 ? opendir(p) : NULL;
+    struct dirent *e;
+    char sub[768];
+    while (d && (e = readdir(d)) != NULL) {
+        if (strcmp(e->d_name, ".") == 0 || strcmp(e->d_name, "..") == 0)
+            continue;
+        snprintf(sub, sizeof sub, "%s/%s", p, e->d_name);
+        remove_tree(sub, depth + 1);
+    }
+    if (d)
+        closedir(d);
+    if (rmdir(p) != 0)
+        unlink(p);
+}
+
+/* Scratch directories of fuzzers that died (a crash skips the cleanup at
+ * exit): bwfuzz.PID in base whose process is gone. */
+static void remove_stale(const char *base)
+{
+    DIR *d = opendir(base);
+    struct dirent *e;
+    char p[512];
+    while (d && (e = readdir(d)) != NULL) {
+        long pid;
+        char *end;
+        if (strncmp(e->d_name, "bwfuzz.", 7) != 0)
+            continue;
+        pid = strtol(e->d_name + 7, &end, 10);
+        if (*end != '\0' || pid <= 0 || kill((pid_t)pid, 0) == 0 || errno != ESRCH)
+            continue;
+        snprintf(p, sizeof p, "%s/%s", base, e->d_name);
+        remove_tree(p, 0);
+    }
+    if (d)
+        closedir(d);
+}
+
 const char *fuzz_path(const char *name)
 {
     const char *slash = strchr(name, '/');
@@ -60,6 +103,7 @@ const char *fuzz_path(const char *name)
         struct stat st;
         const char *base = stat("/dev/shm", &st) == 0 && S_ISDIR(st.st_mode)
                            ? "/dev/shm" : "/tmp";
+        remove_stale(base);
         snprintf(dir, sizeof dir, "%s/bwfuzz.%ld", base, (long)getpid());
         FUZZ_CHECK(mkdir(dir, 0700) == 0 || errno == EEXIST,
                    "cannot create the scratch directory");

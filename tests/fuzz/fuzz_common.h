@@ -5,7 +5,8 @@
  *
  * The scratch directory is /dev/shm/bwfuzz.PID (or /tmp/bwfuzz.PID without
  * /dev/shm), created on first use and removed, with everything written into
- * it, when the process exits normally.  A failure of the scratch I/O itself
+ * it, when the process exits normally (a crashed fuzzer's is removed by the
+ * next one to start).  A failure of the scratch I/O itself
  * aborts: it is the harness's fault, not the parser's.
  */
 #ifndef FUZZ_COMMON_H

@@ -66,16 +66,28 @@ typedef float bw_f32;
  * the 1D table's (r, g, b, L) at v (above).  BW_CLASSIFY_PRE: the table is
  * the pre-integration table of tf.h (tf_n x tf_n entries over the same
  * index rule, uploaded with one more row and column repeating the last, row
- * stride tf_n + 1): a sample stands for the segment from the previous
- * sample on its ray (value vf) to itself (value v), looked up bilinearly at
- * (front vf, back v); its length correction is post's.  The previous
- * sample's value comes from the per-pixel state when the brick follows the
- * brick drawn before it; a ray's first sample, and the first after a gap (a
- * skipped brick), has no previous sample and takes vf = v -- that one
- * segment is classified as post-classification would.
- * The per-pixel state is float4: (exit depth of the last brick drawn,
- * finest index of its last sample (int bits), that sample's value, 0);
- * (-1, 0, 0, 0) before the first brick.
+ * stride tf_n + 1), looked up bilinearly at (front value, back value) of a
+ * segment, its opacity corrected for the segment's length as post's.  The
+ * ray is cut into segments at its nodes -- where it starts, each sample,
+ * where it ends -- so that it is integrated over exactly [entry, exit]:
+ *   - a sample stands for the segment from the node before it, at the
+ *     length post gives it (the index rule above) when that node is a
+ *     sample, else from the depth where the ray starts;
+ *   - the ray starts at the t_in of the first brick that draws it (the
+ *     volume face, a clip plane or the eye), with the value there; a brick
+ *     after a gap (a skipped brick) starts it afresh at its own t_in;
+ *   - where the ray leaves through an outer face or a clip plane (outer:
+ *     bit 1 << 2a for owner_lo[a], 2 << 2a for owner_hi[a], set for faces
+ *     on the boundary of what is drawn -- the volume box clipped by the clip
+ *     box), the segment from its last node to the exit is drawn too, with
+ *     the value there.
+ * A decomposition adds no node: faces between bricks are not nodes, so
+ * the pictures do not depend on brick size or tiles (except across a
+ * skipped brick).
+ * The per-pixel state is float4: (exit depth of the last brick drawn, the
+ * finest index of its last sample (int bits) or -1 when the ray has no
+ * sample yet (pre), the value at the ray's last node, that node's depth);
+ * (-1, 0, 0, 0) before the first brick.  Post reads only .x and .y.
  *
  * Jitter.  jitter > 0 is the finest lattice step in depth (dz / kstride);
  * the pixel's samples then lie at t = k*dz + o, o = jitter *

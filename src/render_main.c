@@ -49,7 +49,7 @@ struct args {
     enum bwcl_bricks bricks;
     float bg[3];
     int empty_skip;
-    int classify, jitter;
+    int classify, jitter, preint_n;
 };
 
 static void usage(FILE *f)
@@ -84,7 +84,8 @@ static void usage(FILE *f)
         "  --clip-plane NX,NY,NZ,D       draw only where NX*x+NY*y+NZ*z+D >= 0 (up to 6)\n"
         "  --sampling F         samples per voxel of the level drawn (default 1)\n"
         "  --classify M         post: the TF at each sample (default); pre: pre-integrated\n"
-        "                       over each segment between samples (catches thin features)\n"
+        "                       over each segment between samples (catches thin features);\n"
+        "                       pre:N with an N x N table for 16-bit data (default 512)\n"
         "  --jitter             offset each pixel's samples by a fixed fraction of a step\n"
         "                       (turns wood-grain rings into noise)\n"
         "  --ert A              early ray termination opacity (default 1 - q/2 for the\n"
@@ -242,9 +243,17 @@ static int parse_args(int argc, char **argv, struct args *a)
             break;
         case O_PATH: a->path = optarg; break;
         case O_CLASSIFY:
-            if (!strcmp(optarg, "post")) a->classify = BW_CLASSIFY_POST;
-            else if (!strcmp(optarg, "pre")) a->classify = BW_CLASSIFY_PRE;
-            else return bw_error(BW_EARG, "--classify: bad value '%s' (pre or post)", optarg);
+            if (!strcmp(optarg, "post")) {
+                a->classify = BW_CLASSIFY_POST;
+            } else if (!strncmp(optarg, "pre", 3) && (!optarg[3] || optarg[3] == ':')) {
+                a->classify = BW_CLASSIFY_PRE;
+                if (optarg[3] && (args_double(optarg + 4, 2, 4096, &v) < 0 || v != floor(v)))
+                    return bw_error(BW_EARG, "--classify: bad table size in '%s' (pre:N, N in "
+                                    "2..4096)", optarg);
+                a->preint_n = optarg[3] ? (int)v : 0;
+            } else {
+                return bw_error(BW_EARG, "--classify: bad value '%s' (post, pre or pre:N)", optarg);
+            }
             break;
         case O_JITTER: a->jitter = 1; break;
         case O_CLIPBOX: {
@@ -444,7 +453,7 @@ static int setup_render(struct job *j)
     struct brick_source src;
     fetcher_source(j->fetch, &src);
     struct render_opts ro = {a->level, a->sampling, a->ert, a->device_mem, a->bricks,
-                             a->device, a->empty_skip, a->classify, a->jitter, 0};
+                             a->device, a->empty_skip, a->classify, a->jitter, a->preint_n};
     if (!(j->r = renderer_create(j->s, &ro, &src)))
         return -1;
     renderer_set_clip(j->r, &a->clip);
@@ -525,8 +534,25 @@ static int flush_stats(struct job *j)
     int rc = j->size > 1 ? dist_gather_text(j->rows ? j->rows : "", &all) : 0;
     if (rc == 0 && j->rank == 0) {
         const char *txt = j->size > 1 ? all : (j->rows ? j->rows : "");
-        if (fputs(txt, j->stats) < 0 || fflush(j->stats) != 0)
-            rc = bw_error(BW_EIO, "--stats: %s: write failed: %s", j->a.stats, strerror(errno));
+        /* whole rows or none: a failed write (disk full) is cut back to
+         * the rows of the frames before */
+        int fd = fileno(j->stats);
+        off_t end = fflush(j->stats) == 0 ? lseek(fd, 0, SEEK_END) : (off_t)-1;
+        size_t n = strlen(txt), done = 0;
+        while (end >= 0 && done < n) {
+            ssize_t w = write(fd, txt + done, n - done);
+            if (w < 0 && errno == EINTR)
+                continue;
+            if (w <= 0)
+                break;
+            done += (size_t)w;
+        }
+        if (end < 0 || done < n) {
+            int e = errno ? errno : EIO;
+            if (end >= 0 && ftruncate(fd, end) != 0)
+                e = errno;
+            rc = bw_error(BW_EIO, "--stats: %s: write failed: %s", j->a.stats, strerror(e));
+        }
     }
     free(all);
     j->rows_len = 0;

@@ -95,7 +95,7 @@ void tf_table_free(struct tf_table *t);
  */
 #define TF_PREINT_LCAP 1.0e5
 #define TF_PREINT_N8 256      /* entries per axis for u8 data: one per value */
-#define TF_PREINT_N16 1024    /* per axis for u16 data */
+#define TF_PREINT_N16 512     /* per axis for u16 data (measured: 1024 and 2048 gain <= 0.2 dB) */
 
 struct tf_preint {
     int n;                    /* entries per axis */

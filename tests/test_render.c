@@ -414,9 +414,7 @@ static void test_pre_post_converge(void **state)
 
 /* Invariant 1 with --classify pre and --jitter: brick size (8, 16, 24
  * against one brick) and a wall of four tiles against one canvas change no
- * pixel by more than 1e-5; with pre, on scenes where empty-space skipping
- * drops no brick next to a drawn one (a brick after a skipped one starts
- * its rays afresh, see shared.h). */
+ * pixel by more than 1e-5 (with empty-space skipping off: see the end). */
 static void test_pre_jitter_decomposition(void **state)
 {
     (void)state;
@@ -466,6 +464,38 @@ static void test_pre_jitter_decomposition(void **state)
         tf_free(&tf);
         store_close(mono);
     }
+    /* With empty-space skipping a ray restarts after each skipped brick
+     * (post-classification does not notice: it has no segments), so brick
+     * size moves pre's pixels next to skipped bricks: measured on the demo
+     * under ct-bone (air bricks skipped), bounded here. */
+    struct store *mono = make_store("demo:33,30,28", 64);
+    struct tf tf = the_tf(mono, "ct-bone");
+    struct view v;
+    make_view(mono, &cams[0], 64, 48, &v);
+    struct image *ref = render_mode(mono, &tf, &v, 0, 0, 64, 48, &R1, &PRE, NULL);
+    double worst = 0;
+    int64_t skipped = 0;
+    for (int b = 8; b <= 16; b += 8) {
+        struct store *s = make_store("demo:33,30,28", b);
+        struct render_stats st = {0}, all = {0};
+        struct rset noskip = R1;
+        noskip.skip = 0;
+        struct image *im = render_mode(s, &tf, &v, 0, 0, 64, 48, &R1, &PRE, &st);
+        struct image *full = render_mode(s, &tf, &v, 0, 0, 64, 48, &noskip, &PRE, &all);
+        worst = fmax(worst, max_abs(im, ref));
+        assert_true(max_abs(full, ref) <= 1e-5);
+        skipped += all.bricks_drawn - st.bricks_drawn;
+        image_free(im);
+        image_free(full);
+        store_close(s);
+    }
+    print_message("demo:33,30,28      pre, empty-space skipping: %lld bricks skipped, bricks "
+                  "8/16 vs one: max abs %.2g\n", (long long)skipped, worst);
+    assert_true(skipped > 0);
+    assert_true(worst <= 2e-3);   /* measured 5.4e-4 */
+    image_free(ref);
+    tf_free(&tf);
+    store_close(mono);
 }
 
 /* The same with levels of detail: a cut mixing levels, drawn as a 2x1 wall

@@ -1,0 +1,90 @@
+#!/bin/sh
+# perf/classify.sh - what --classify pre and --jitter cost against post on
+# one rank, measured in the same run (the ratios hold on a noisy machine).
+#
+# Volumes: the 16-bit demo scene (CLASSIFY_SIZE, default 256^3) and, when
+# mricron-data is installed, the 8-bit MRI (ch2better); bricks of 64, a
+# CLASSIFY_IMAGE^2 image (default 1024: 1 MP), early termination and
+# empty-space skipping off so that every mode takes the same lattice
+# samples, counted by the ceiling probe (perf/raymarch) over the same view.
+# Modes: post; pre with tables of 256, 512 (the default), 1024 and 2048
+# entries per axis for 16-bit data (8-bit data always uses 256); jitter; pre
+# + jitter.  Each run renders frames 1 and 2 of a 1-degree orbit after the
+# warm-up frame 0 (PoCL compiles there); the modes are run in rotation
+# CLASSIFY_REPEAT times (default 3) and kernel_s is the median over the
+# rotations of the two frames' mean.  table_mib is the device table
+# ((n+1)^2 float4; the host keeps n^2 more while it uploads).
+# CSV: perf/results/classify.csv.
+set -e
+BUILD=${BUILD:-build}
+N=${CLASSIFY_SIZE:-256}
+PX=${CLASSIFY_IMAGE:-1024}
+REPEAT=${CLASSIFY_REPEAT:-3}
+WORK=${CLASSIFY_WORK:-/tmp/brickwall-perf-classify}
+MRI=/usr/share/mricron/templates/ch2better.nii.gz
+mkdir -p "$WORK" perf/results
+out=perf/results/classify.csv
+make -s "$BUILD/perf/raymarch" BUILD="$BUILD" >/dev/null
+CAM=orbit:azimuth=30,elevation=20
+echo "{\"tiles\": [1, 1], \"tile_px\": [$PX, $PX], \"mullion_px\": [0, 0]}" > "$WORK/wall.json"
+[ -f "$WORK/demo$N/index.bwi" ] ||
+  "$BUILD/brickwall-prep" --synthetic demo:$N --brick 64 -o "$WORK/demo$N" --force --quiet >/dev/null
+stores="demo$N:u16"
+if [ -f "$MRI" ]; then
+  [ -f "$WORK/mri/index.bwi" ] ||
+    "$BUILD/brickwall-prep" "$MRI" --brick 64 -o "$WORK/mri" --force --quiet >/dev/null
+  stores="$stores mri:u8"
+fi
+
+# mean kernel_s of frames 1 and 2 of one run, appended to k_TAG: run TAG ARGS...
+run() {
+  tag=$1; shift
+  "$BUILD/brickwall-render" --store "$store" --wall "$WORK/wall.json" --camera $CAM --tf rainbow \
+    --frames 360 --max-frames 3 --ert 1 --no-empty-skip --device-bricks buffer \
+    --out "$WORK/out" --stats "$WORK/stats.csv" --quiet "$@" >/dev/null
+  rm -rf "$WORK/out"
+  sh tools/csvcol.sh "$WORK/stats.csv" frame kernel_s |
+    awk -F, '$1 > 0 { k += $2; c++ } END { printf "%.6f\n", k / c }' >> "$WORK/k_$tag"
+}
+
+median() { sort -g "$1" | awk '{ v[NR] = $1 } END { print (NR % 2) ? v[(NR + 1) / 2] : (v[NR / 2] + v[NR / 2 + 1]) / 2 }'; }
+
+echo "volume,type,mode,table_n,table_mib,kernel_s,samples,kernel_samples_per_s,vs_post" > "$out"
+for sv in $stores; do
+  name=${sv%:*}; type=${sv#*:}; store=$WORK/$name
+  # the lattice samples of frames 1 and 2 (the probe's count for the same rays)
+  samples=$(for f in 1 2; do "$BUILD/perf/raymarch" --store "$store" --wall "$WORK/wall.json" \
+    --camera $CAM --tf rainbow --frame $f --frames 360 --repeat 1 | awk '{print $2}'; done |
+    awk '{ s += $1; c++ } END { printf "%d", s / c }')
+  if [ "$type" = u16 ]; then
+    modes="post pre:256 pre:512 pre:1024 pre:2048 jitter pre+jitter"
+  else
+    modes="post pre:256 jitter pre+jitter"
+  fi
+  rm -f "$WORK"/k_*
+  r=0
+  while [ $r -lt "$REPEAT" ]; do
+    for m in $modes; do
+      case $m in
+        post) run post ;;
+        pre:*) run "$m" --classify "$m" ;;
+        jitter) run jitter --jitter ;;
+        pre+jitter) run pre+jitter --classify pre --jitter ;;
+      esac
+    done
+    r=$((r + 1))
+  done
+  kpost=$(median "$WORK/k_post")
+  for m in $modes; do
+    k=$(median "$WORK/k_$m")
+    case $m in
+      pre:*) n=${m#pre:} ;;
+      pre+jitter) n=$([ "$type" = u16 ] && echo 512 || echo 256) ;;
+      *) n=0 ;;
+    esac
+    [ "$type" = u8 ] && [ "$n" != 0 ] && n=256
+    awk -v v="$name" -v t="$type" -v m="$m" -v n="$n" -v k="$k" -v s="$samples" -v kp="$kpost" 'BEGIN {
+      mib = n > 0 ? (n + 1) * (n + 1) * 16 / 1048576 : 0
+      printf "%s,%s,%s,%d,%.2f,%.4f,%d,%.0f,%.3f\n", v, t, m, n, mib, k, s, s / k, kp / k }' | tee -a "$out"
+  done
+done

@@ -183,21 +183,26 @@ static void png_pack_row(const struct image *im, int y, int bits,
     }
 }
 
-/* Where PNG rows come from: a float image composited over bg, or an 8-bit
- * RGBA buffer as it is. */
+/* Where PNG rows come from: a float image composited over bg, an 8-bit
+ * RGBA buffer as it is, or a function producing 8-bit RGBA rows in order. */
 struct png_rows {
     const struct image *im;
     const float *bg;
     const uint8_t *rgba8;
     int w, h, bits;
+    int (*fill)(void *ctx, int y, uint8_t *row);
+    void *ctx;
 };
 
-static void png_row(const struct png_rows *src, int y, unsigned char *row)
+static int png_row(const struct png_rows *src, int y, unsigned char *row)
 {
+    if (src->fill)
+        return src->fill(src->ctx, y, row);
     if (src->rgba8)
         memcpy(row, src->rgba8 + (size_t)y * (size_t)src->w * 4, (size_t)src->w * 4);
     else
         png_pack_row(src->im, y, src->bits, src->bg, row);
+    return 0;
 }
 
 /* Writes the PNG stream to f.  0 or -BW_EIO naming path. */
@@ -234,7 +239,11 @@ static int png_write_stream(const struct png_rows *src, FILE *f, const char *pat
     png_set_compression_level(png, 1);
     png_write_info(png, info);
     for (int y = 0; y < src->h; y++) {
-        png_row(src, y, row);
+        int rc = png_row(src, y, row);
+        if (rc < 0) {   /* the row source failed (message recorded) */
+            png_destroy_write_struct(&png, &info);
+            return rc;
+        }
         png_write_row(png, row);
     }
     png_write_end(png, info);
@@ -282,7 +291,7 @@ int image_write_png(const struct image *im, const char *path, int bits,
     if (im == NULL || im->rgba == NULL || (bits != 8 && bits != 16))
         return bw_error(BW_EARG, "%s: field 'bits': bad value %d (8 or 16)",
                         path, bits);
-    struct png_rows src = {im, bg, NULL, im->w, im->h, bits};
+    struct png_rows src = {im, bg, NULL, im->w, im->h, bits, NULL, NULL};
     return write_png_rows(&src, path);
 }
 
@@ -296,7 +305,16 @@ int image_write_png_rgba8(const uint8_t *px, int w, int h, const char *path)
 {
     if (px == NULL || w <= 0 || h <= 0)
         return bw_error(BW_EARG, "%s: bad %dx%d image", path, w, h);
-    struct png_rows src = {NULL, NULL, px, w, h, 8};
+    struct png_rows src = {NULL, NULL, px, w, h, 8, NULL, NULL};
+    return write_png_rows(&src, path);
+}
+
+int image_write_png_stream(const char *path, int w, int h,
+                           int (*row)(void *ctx, int y, uint8_t *rgba), void *ctx)
+{
+    if (row == NULL || w <= 0 || h <= 0)
+        return bw_error(BW_EARG, "%s: bad %dx%d image", path, w, h);
+    struct png_rows src = {NULL, NULL, NULL, w, h, 8, row, ctx};
     return write_png_rows(&src, path);
 }
 
@@ -307,7 +325,7 @@ int image_png_rgba8_encode(const uint8_t *px, int w, int h, unsigned char **out,
     *len = 0;
     if (px == NULL || w <= 0 || h <= 0)
         return bw_error(BW_EARG, "PNG in memory: bad %dx%d image", w, h);
-    struct png_rows src = {NULL, NULL, px, w, h, 8};
+    struct png_rows src = {NULL, NULL, px, w, h, 8, NULL, NULL};
     char *mem = NULL;
     size_t n = 0;
     unsigned char *row = malloc((size_t)w * 4);

@@ -30,6 +30,12 @@ void image_to_rgba8(const struct image *im, const float bg[3], uint8_t *out);
 /* Writes an 8-bit RGBA buffer (w*h*4 bytes, row 0 at the top) as a PNG,
  * atomically.  0 or -BW_EIO / -BW_EARG with message. */
 int image_write_png_rgba8(const uint8_t *px, int w, int h, const char *path);
+/* An 8-bit RGBA PNG of w x h whose rows row(ctx, y, out) writes in order
+ * (w*4 bytes each), so a large picture need never be held whole; written to
+ * a temporary name and renamed when complete.  A negative return from row
+ * stops it (that error is returned, the file is not left). */
+int image_write_png_stream(const char *path, int w, int h,
+                           int (*row)(void *ctx, int y, uint8_t *rgba), void *ctx);
 /* Encodes an 8-bit RGBA buffer (w*h*4 bytes) as PNG in memory, like
  * image_write_png_rgba8: *out is malloc'd (the caller frees it), *len
  * bytes.  0, or -BW_EARG / -BW_ENOMEM / -BW_EIO with message and *out =

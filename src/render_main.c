@@ -372,8 +372,7 @@ struct job {
     uint8_t **rgba8;         /* per own tile, with --mosaic in batch mode */
     struct image *coarse;    /* the pass drawn at 1/motion_scale density */
     uint8_t **shown;         /* per own tile: 8-bit RGBA of the last whole pass */
-    uint8_t *mosaic;         /* rank 0: 8-bit RGBA of the whole wall */
-    int mosaic_w, mosaic_h;
+    int mosaic_w, mosaic_h;  /* the --mosaic picture (streamed: write_mosaic) */
     FILE *stats;             /* rank 0: the --stats file, a row per rank and pass */
     char *rows;              /* this rank's rows not yet gathered */
     size_t rows_len;
@@ -792,45 +791,108 @@ static int render_frame(struct job *j, int frame)
     return 0;
 }
 
-/* Rank 0 assembles the wall from every tile, sent as the same 8-bit RGBA the
- * tile PNGs hold (a quarter of the float pixels: 420 MB for LambdaVision). */
+/* The wall mosaic, streamed: rank 0 writes the PNG row by row, taking one
+ * row of tiles at a time (its own and the owners', sent as the same 8-bit
+ * RGBA the tile PNGs hold), so it holds one band of tiles, not the wall
+ * (84 MB instead of 420 MB for LambdaVision). */
+struct mosaic_src {
+    struct job *j;
+    uint8_t *band;      /* one row of tiles: mosaic_w x tile_h RGBA */
+    uint8_t *px;        /* one tile */
+    int band_row;       /* the tile row in band, -1 none */
+    int next;           /* the next tile index to take */
+};
+
+/* This rank's tile t as 8-bit RGBA into px. */
+static void own_tile(struct job *j, int t, uint8_t *px)
+{
+    const struct wall *w = &j->sc.wall;
+    if (j->rgba8)
+        memcpy(px, j->rgba8[t], (size_t)w->tile_w * (size_t)w->tile_h * 4);
+    else
+        image_to_rgba8(j->tiles[t], j->a.bg, px);
+}
+
+/* Takes tiles up to (not including) index end: rank 0 receives or copies
+ * them into the band (when band is set). */
+static int take_tiles(struct mosaic_src *m, int end, int into_band)
+{
+    struct job *j = m->j;
+    const struct wall *w = &j->sc.wall;
+    size_t row = (size_t)w->tile_w * 4, tile_bytes = row * (size_t)w->tile_h;
+    for (; m->next < end; m->next++) {
+        int t = m->next, owner = dist_tile_owner(t, j->size), rc = 0;
+        if (owner == 0)
+            own_tile(j, t, m->px);
+        else if ((rc = dist_recv_bytes(owner, t, m->px, tile_bytes)) < 0)
+            return rc;
+        if (!into_band)
+            continue;
+        int c = t % w->cols;
+        size_t x0 = j->a.bezels ? (size_t)c * (size_t)(w->tile_w + w->mullion_x) : (size_t)c * (size_t)w->tile_w;
+        for (int y = 0; y < w->tile_h; y++)
+            memcpy(m->band + ((size_t)y * (size_t)j->mosaic_w + x0) * 4, m->px + (size_t)y * row,
+                   row);
+    }
+    return 0;
+}
+
+static int mosaic_row(void *ctx, int y, uint8_t *out)
+{
+    struct mosaic_src *m = ctx;
+    struct job *j = m->j;
+    const struct wall *w = &j->sc.wall;
+    int period = j->a.bezels ? w->tile_h + w->mullion_y : w->tile_h;
+    int r = y / period, yy = y % period;
+    size_t n = (size_t)j->mosaic_w * 4;
+    if (yy >= w->tile_h) {   /* a bezel row: opaque dark grey */
+        for (size_t i = 0; i < n; i += 4)
+            out[i] = out[i + 1] = out[i + 2] = 64, out[i + 3] = 255;
+        return 0;
+    }
+    if (r != m->band_row) {
+        int rc = take_tiles(m, (r + 1) * w->cols, 1);
+        if (rc < 0)
+            return rc;
+        m->band_row = r;
+    }
+    memcpy(out, m->band + (size_t)yy * n, n);
+    return 0;
+}
+
 static int write_mosaic(struct job *j, int frame)
 {
     const struct wall *w = &j->sc.wall;
     int ntiles = w->cols * w->rows, rc = 0;
-    size_t row = (size_t)w->tile_w * 4, tile_bytes = row * (size_t)w->tile_h;
+    size_t tile_bytes = (size_t)w->tile_w * 4 * (size_t)w->tile_h;
     uint8_t *px = malloc(tile_bytes);
     if (!px)
         return bw_error(BW_ENOMEM, "--mosaic: no memory for a tile");
-    for (int t = 0; t < ntiles && rc == 0; t++) {
-        int owner = dist_tile_owner(t, j->size);
-        if (owner == j->rank && j->rgba8)
-            memcpy(px, j->rgba8[t], tile_bytes);
-        else if (owner == j->rank)
-            image_to_rgba8(j->tiles[t], j->a.bg, px);
-        if (j->rank != 0 && owner == j->rank)
-            rc = dist_send_bytes(0, t, px, tile_bytes);
-        else if (j->rank == 0) {
-            if (owner != 0)
-                rc = dist_recv_bytes(owner, t, px, tile_bytes);
-            int64_t x0, y0;
-            wall_tile_origin(w, t % w->cols, t / w->cols, &x0, &y0);
-            if (!j->a.bezels) {
-                x0 = (int64_t)(t % w->cols) * w->tile_w;
-                y0 = (int64_t)(t / w->cols) * w->tile_h;
+    if (j->rank != 0) {
+        for (int t = 0; t < ntiles && rc == 0; t++)
+            if (dist_tile_owner(t, j->size) == j->rank) {
+                own_tile(j, t, px);
+                rc = dist_send_bytes(0, t, px, tile_bytes);
             }
-            for (int y = 0; y < w->tile_h; y++)
-                memcpy(j->mosaic + ((size_t)(y0 + y) * (size_t)j->mosaic_w + (size_t)x0) * 4,
-                       px + (size_t)y * row, row);
-        }
+        free(px);
+        return rc;
     }
+    struct mosaic_src m = {j, malloc((size_t)j->mosaic_w * 4 * (size_t)w->tile_h), px, -1, 0};
+    if (!m.band) {
+        free(px);
+        return bw_error(BW_ENOMEM, "--mosaic: no memory for a row of tiles");
+    }
+    /* mullion columns of the band stay grey */
+    for (size_t i = 0; i < (size_t)j->mosaic_w * (size_t)w->tile_h * 4; i += 4)
+        m.band[i] = m.band[i + 1] = m.band[i + 2] = 64, m.band[i + 3] = 255;
+    char path[4096];
+    snprintf(path, sizeof path, "%s/wall_%05d.png", j->a.out, frame);
+    rc = image_write_png_stream(path, j->mosaic_w, j->mosaic_h, mosaic_row, &m);
+    /* on a failed write, still take what the owners send (they would wait) */
+    int rc2 = take_tiles(&m, ntiles, 0);
+    free(m.band);
     free(px);
-    if (rc == 0 && j->rank == 0) {
-        char path[4096];
-        snprintf(path, sizeof path, "%s/wall_%05d.png", j->a.out, frame);
-        rc = image_write_png_rgba8(j->mosaic, j->mosaic_w, j->mosaic_h, path);
-    }
-    return rc;
+    return rc < 0 ? rc : rc2;
 }
 
 /* ---- the live session ---- */
@@ -1426,7 +1488,6 @@ static void close_job(struct job *j)
     free(j->shown);
     free(j->tiles);
     image_free(j->coarse);
-    free(j->mosaic);
     renderer_destroy(j->r);
     lod_cut_free(&j->cut);
     lod_history_free(&j->hist);
@@ -1474,18 +1535,11 @@ static int alloc_images(struct job *j)
     if (j->a.mosaic && j->rank == 0) {
         int64_t mw = j->a.bezels ? wall_canvas_w(w) : (int64_t)w->cols * w->tile_w;
         int64_t mh = j->a.bezels ? wall_canvas_h(w) : (int64_t)w->rows * w->tile_h;
-        if (mw > INT32_MAX || mh > INT32_MAX || mw * mh > ((int64_t)1 << 32) ||
-            !(j->mosaic = malloc((size_t)(mw * mh * 4))))
-            return bw_error(BW_ENOMEM, "--mosaic: no memory for a %lldx%lld mosaic",
+        if (mw > INT32_MAX || mh > INT32_MAX)
+            return bw_error(BW_EARG, "--mosaic: a %lldx%lld mosaic is too large for PNG",
                             (long long)mw, (long long)mh);
         j->mosaic_w = (int)mw;
         j->mosaic_h = (int)mh;
-        /* bezels: opaque dark grey */
-        for (int64_t i = 0; i < mw * mh; i++) {
-            uint8_t *p = j->mosaic + 4 * i;
-            p[0] = p[1] = p[2] = 64;
-            p[3] = 255;
-        }
     }
     return 0;
 }

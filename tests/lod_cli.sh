@@ -81,6 +81,19 @@ $M --wall "$T/w55.json" --out "$T/m55" --stats "$T/m55.csv" && $M --wall 2x2 --o
 a55=$(sh tools/csvcol.sh "$T/m55.csv" anon_rss_peak_mib); a4=$(sh tools/csvcol.sh "$T/m4.csv" anon_rss_peak_mib)
 awk -v a="$a55" -v b="$a4" 'BEGIN {exit !(a > 0 && a <= b + 8)}' &&
   ok "anonymous RSS peak: 55 tiles $a55 MiB, 4 tiles $a4 MiB (independent of the tiles)" || bad "tile memory: 55 tiles $a55 MiB vs 4 tiles $a4 MiB"
+# the mosaic is streamed a row of tiles at a time: equal over 1 and 3 ranks,
+# and the 55-tile wall's mosaic costs a band, not the wall (35 MB here)
+# (--lod-error 0: with budgets this small the cut would be coarsened, and
+# how far depends on how many tiles each rank holds)
+$M --wall "$T/w55.json" --lod-error 0 --mosaic-bezels --out "$T/mz1" --stats "$T/mz1.csv" || bad "mosaic render"
+sh tools/mpirun.sh 3 $M --wall "$T/w55.json" --lod-error 0 --mosaic-bezels --out "$T/mz3" > /dev/null 2>&1 || bad "mosaic on 3 ranks"
+amz=$(sh tools/csvcol.sh "$T/mz1.csv" anon_rss_peak_mib)
+cmp -s "$T/mz1/wall_00000.png" "$T/mz3/wall_00000.png" && ok "mosaic of 55 tiles: 3 ranks byte-identical to 1" || bad "mosaic 1 vs 3 ranks"
+# an 8-bit copy of each own tile (25.2 MiB here) waits for the mosaic, plus
+# one band; the whole mosaic would add 33.6 MiB more
+awk -v a="$amz" -v b="$a55" 'BEGIN {exit !(a > 0 && a <= b + 25.2 + 12)}' &&
+  ok "mosaic of 55 tiles: anonymous RSS peak $amz MiB (without mosaic $a55)" ||
+  bad "mosaic memory: $amz MiB vs $a55 without"
 # budgets smaller than the cut: the cut is coarsened (stats lod_coarsened),
 # the frame completes, and memory stays within the budgets plus overhead
 $M --wall 2x2 --camera orbit:azimuth=30,elevation=20,distance=0.9 --lod-error 1 --ram-mem 1M --device-mem 1M \

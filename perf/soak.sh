@@ -28,18 +28,20 @@
 #   QUICK=1 sh perf/soak.sh               20 frames on 2 ranks, seconds: the
 #                                         per-frame CSV only, no judgement,
 #                                         no LeakSanitizer run
-#   SOAK_DIAG=1 sh perf/soak.sh           also the orbit with every brick-
-#                                         sized allocation its own mapping
-#                                         (MALLOC_MMAP_THRESHOLD_=65536), to
-#                                         tell heap fragmentation from leaks
-#                                         (reported, not judged)
-# CSV: perf/results/soak.csv (QUICK: soak_quick.csv; the diagnostic run:
-# soak_mmap64k.csv), one row per frame and rank: frame, rank, anon_rss_mib,
-# anon_rss_peak_mib, peak_rss_mib, frame_s, dev_misses, ram_misses;
-# perf/results/soak_summary.csv, one row per allocator and rank (mean frame
-# time, base, the two medians, growth %, peak, budget, base + budget);
-# perf/results/soak_lsan.csv, the LeakSanitizer run.  Exits 1 when growth,
-# budget or leak check fails (glibc's default allocator).
+# CSV: perf/results/soak.csv (QUICK: soak_quick.csv), one row per frame and
+# rank: frame, rank, anon_rss_mib, anon_rss_peak_mib, peak_rss_mib, frame_s,
+# dev_misses, ram_misses; perf/results/soak_summary.csv, one row per rank
+# (mean frame time, base, the two medians, growth %, peak, budget, base +
+# budget); perf/results/soak_lsan.csv, the LeakSanitizer run.  Exits 1 when
+# growth, budget or leak check fails.
+#
+# History: with glibc's heap the RSS rose 4-10% in high-water steps over the
+# 1000 frames (freed bricks fragment it; flat only after ~frame 500), while
+# the same run with every allocation of 64 KiB or more mmapped
+# (MALLOC_MMAP_THRESHOLD_=65536) showed no trend: fragmentation, not a leak
+# (the CSVs of commit 21bb138).  brickwall-render now sets that threshold
+# itself (mallopt), at a cost in frame time (mmap, munmap and page zeroing
+# per brick).
 # Stats columns are read by name (tools/csvcol.sh).
 BUILD=${BUILD:-build}
 SAN_BUILD_DIR=${SAN_BUILD_DIR:-build}
@@ -137,19 +139,11 @@ judge() {
   done
 }
 
-soak glibc "$out"
+soak default "$out"
 [ "$QUICK" = 1 ] && exit 0
 status=0
-echo "malloc,rank,frame_s,base_mib,rss_f100_mib,rss_f1000_mib,growth_pct,max_after_f100_mib,peak_mib,budget_mib,limit_mib,ok" > "$summary"
-judge glibc "$out"
-if [ "${SOAK_DIAG:-0}" = 1 ]; then
-  # every allocation of 64 KiB or more (a brick) its own mapping, returned to
-  # the system when freed: what RSS would be without heap fragmentation
-  soak mmap64k perf/results/soak_mmap64k.csv MALLOC_MMAP_THRESHOLD_=65536
-  keep=$status
-  judge mmap64k perf/results/soak_mmap64k.csv
-  status=$keep
-fi
+echo "run,rank,frame_s,base_mib,rss_f100_mib,rss_f1000_mib,growth_pct,max_after_f100_mib,peak_mib,budget_mib,limit_mib,ok" > "$summary"
+judge default "$out"
 
 # ---- LeakSanitizer ----------------------------------------------------------------
 SAN=$SAN_BUILD_DIR/san/brickwall-render

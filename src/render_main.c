@@ -30,9 +30,6 @@
 
 #include <errno.h>
 #include <getopt.h>
-#ifdef __GLIBC__
-#include <malloc.h>
-#endif
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -1548,12 +1545,6 @@ int main(int argc, char **argv)
 {
     struct job j;
     memset(&j, 0, sizeof j);
-#ifdef __GLIBC__
-    /* Brick payloads (64 KiB and up) come and go all run long; from the
-     * heap they leave it fragmented and the RSS creeping up (perf/soak.sh
-     * measured 4-10% over 1000 frames), mmapped they return whole. */
-    mallopt(M_MMAP_THRESHOLD, 64 * 1024);
-#endif
     if (dist_init(&argc, &argv, &j.rank, &j.size) < 0) {
         fprintf(stderr, "brickwall-render: %s\n", bw_errmsg());
         return 1;

@@ -431,7 +431,8 @@ static int open_job(struct job *j)
         if (!(j->stats = fopen(a->stats, "w")))
             return bw_error(BW_EIO, "--stats: %s: cannot create: %s", a->stats, strerror(errno));
         if ((rc = stats_header(j->stats)) < 0 || fflush(j->stats) != 0)
-            return bw_error(BW_EIO, "--stats: %s: write failed", a->stats);
+            return bw_error(BW_EIO, "--stats: %s: write failed: %s", a->stats,
+                            strerror(errno ? errno : EIO));
     }
     return 0;
 }
@@ -538,19 +539,23 @@ static int flush_stats(struct job *j)
         int fd = fileno(j->stats);
         off_t end = fflush(j->stats) == 0 ? lseek(fd, 0, SEEK_END) : (off_t)-1;
         size_t n = strlen(txt), done = 0;
+        int e = end < 0 ? errno : 0;
         while (end >= 0 && done < n) {
             ssize_t w = write(fd, txt + done, n - done);
             if (w < 0 && errno == EINTR)
                 continue;
-            if (w <= 0)
+            if (w <= 0) {
+                e = w < 0 ? errno : ENOSPC;   /* 0 bytes written: no room */
                 break;
+            }
             done += (size_t)w;
         }
         if (end < 0 || done < n) {
-            int e = errno ? errno : EIO;
             if (end >= 0 && ftruncate(fd, end) != 0)
-                e = errno;
-            rc = bw_error(BW_EIO, "--stats: %s: write failed: %s", j->a.stats, strerror(e));
+                bw_log("--stats: %s: cannot cut back a partial row: %s", j->a.stats,
+                       strerror(errno));
+            rc = bw_error(BW_EIO, "--stats: %s: write failed: %s", j->a.stats,
+                          strerror(e ? e : EIO));
         }
     }
     free(all);

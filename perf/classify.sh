@@ -11,9 +11,11 @@
 # entries per axis for 16-bit data (8-bit data always uses 256); jitter; pre
 # + jitter.  Each run renders frames 1 and 2 of a 1-degree orbit after the
 # warm-up frame 0 (PoCL compiles there); the modes are run in rotation
-# CLASSIFY_REPEAT times (default 3) and kernel_s is the median over the
-# rotations of the two frames' mean.  table_mib is the device table
-# ((n+1)^2 float4; the host keeps n^2 more while it uploads).
+# CLASSIFY_REPEAT times (default 3) and kernel_s (wall clock, from --stats)
+# and cpu_s (user + system CPU seconds, GNU time) are medians over the
+# rotations of one frame's.  samples_per_cpu_s counts both cores' seconds.
+# table_mib is the device table ((n+1)^2 float4; the host keeps n^2 more
+# while it uploads).
 # CSV: perf/results/classify.csv.
 set -e
 BUILD=${BUILD:-build}
@@ -36,20 +38,29 @@ if [ -f "$MRI" ]; then
   stores="$stores mri:u8"
 fi
 
-# mean kernel_s of frames 1 and 2 of one run, appended to k_TAG: run TAG ARGS...
+# One mode's cost, appended to k_TAG (wall-clock kernel_s of frames 1 and 2,
+# their mean) and c_TAG (CPU seconds of frames 1 and 2, each: a 3-frame run
+# less a 1-frame run, so set-up and PoCL's compile drop out; on a machine
+# shared with other work the CPU time is the steadier of the two):
+# run TAG ARGS...
 run() {
   tag=$1; shift
-  "$BUILD/brickwall-render" --store "$store" --wall "$WORK/wall.json" --camera $CAM --tf rainbow \
-    --frames 360 --max-frames 3 --ert 1 --no-empty-skip --device-bricks buffer \
-    --out "$WORK/out" --stats "$WORK/stats.csv" --quiet "$@" >/dev/null
-  rm -rf "$WORK/out"
-  sh tools/csvcol.sh "$WORK/stats.csv" frame kernel_s |
+  for nf in 1 3; do
+    /usr/bin/time -f '%U %S' -o "$WORK/time$nf" "$BUILD/brickwall-render" --store "$store" \
+      --wall "$WORK/wall.json" --camera $CAM --tf rainbow --frames 360 --max-frames $nf --ert 1 \
+      --no-empty-skip --device-bricks buffer --out "$WORK/out" --stats "$WORK/stats$nf.csv" \
+      --quiet "$@" >/dev/null
+    rm -rf "$WORK/out"
+  done
+  sh tools/csvcol.sh "$WORK/stats3.csv" frame kernel_s |
     awk -F, '$1 > 0 { k += $2; c++ } END { printf "%.6f\n", k / c }' >> "$WORK/k_$tag"
+  awk 'NR == FNR { a = $1 + $2; next } { printf "%.6f\n", ($1 + $2 - a) / 2 }' \
+    "$WORK/time1" "$WORK/time3" >> "$WORK/c_$tag"
 }
 
 median() { sort -g "$1" | awk '{ v[NR] = $1 } END { print (NR % 2) ? v[(NR + 1) / 2] : (v[NR / 2] + v[NR / 2 + 1]) / 2 }'; }
 
-echo "volume,type,mode,table_n,table_mib,kernel_s,samples,kernel_samples_per_s,vs_post" > "$out"
+echo "volume,type,mode,table_n,table_mib,kernel_s,samples,kernel_samples_per_s,vs_post,cpu_s,samples_per_cpu_s,cpu_vs_post" > "$out"
 for sv in $stores; do
   name=${sv%:*}; type=${sv#*:}; store=$WORK/$name
   # the lattice samples of frames 1 and 2 (the probe's count for the same rays)
@@ -61,7 +72,7 @@ for sv in $stores; do
   else
     modes="post pre:256 jitter pre+jitter"
   fi
-  rm -f "$WORK"/k_*
+  rm -f "$WORK"/k_* "$WORK"/c_*
   r=0
   while [ $r -lt "$REPEAT" ]; do
     for m in $modes; do
@@ -74,17 +85,19 @@ for sv in $stores; do
     done
     r=$((r + 1))
   done
-  kpost=$(median "$WORK/k_post")
+  kpost=$(median "$WORK/k_post"); cpost=$(median "$WORK/c_post")
   for m in $modes; do
-    k=$(median "$WORK/k_$m")
+    k=$(median "$WORK/k_$m"); cpu=$(median "$WORK/c_$m")
     case $m in
       pre:*) n=${m#pre:} ;;
       pre+jitter) n=$([ "$type" = u16 ] && echo 512 || echo 256) ;;
       *) n=0 ;;
     esac
     [ "$type" = u8 ] && [ "$n" != 0 ] && n=256
-    awk -v v="$name" -v t="$type" -v m="$m" -v n="$n" -v k="$k" -v s="$samples" -v kp="$kpost" 'BEGIN {
+    awk -v v="$name" -v t="$type" -v m="$m" -v n="$n" -v k="$k" -v s="$samples" -v kp="$kpost" \
+        -v c="$cpu" -v cp="$cpost" 'BEGIN {
       mib = n > 0 ? (n + 1) * (n + 1) * 16 / 1048576 : 0
-      printf "%s,%s,%s,%d,%.2f,%.4f,%d,%.0f,%.3f\n", v, t, m, n, mib, k, s, s / k, kp / k }' | tee -a "$out"
+      printf "%s,%s,%s,%d,%.2f,%.4f,%d,%.0f,%.3f,%.4f,%.0f,%.3f\n", v, t, m, n, mib, k, s, s / k,
+             kp / k, c, s / c, cp / c }' | tee -a "$out"
   done
 done

@@ -16,16 +16,25 @@
 # rotations of one frame's.  samples_per_cpu_s counts both cores' seconds.
 # table_mib is the device table ((n+1)^2 float4; the host keeps n^2 more
 # while it uploads).
-# CSV: perf/results/classify.csv.
+# CSV: perf/results/classify.csv.  QUICK=1: the demo at 64^3 on a 128x128
+# image, one rotation, no MRI: seconds, CSV into $QUICK_DIR (default a new
+# temporary directory, printed) -- tests/perf_quick.sh runs it.
 set -e
 BUILD=${BUILD:-build}
-N=${CLASSIFY_SIZE:-256}
-PX=${CLASSIFY_IMAGE:-1024}
-REPEAT=${CLASSIFY_REPEAT:-3}
-WORK=${CLASSIFY_WORK:-/tmp/brickwall-perf-classify}
 MRI=/usr/share/mricron/templates/ch2better.nii.gz
-mkdir -p "$WORK" perf/results
-out=perf/results/classify.csv
+if [ "${QUICK:-0}" = 1 ]; then
+  N=64; PX=128; REPEAT=1; MRI=/nonexistent
+  WORK=$(mktemp -d /tmp/bw_classify_quick_XXXXXX); trap 'rm -rf "$WORK"' EXIT
+  outdir=${QUICK_DIR:-$(mktemp -d /tmp/bw_classify_quick_out_XXXXXX)}
+else
+  N=${CLASSIFY_SIZE:-256}
+  PX=${CLASSIFY_IMAGE:-1024}
+  REPEAT=${CLASSIFY_REPEAT:-3}
+  WORK=${CLASSIFY_WORK:-/tmp/brickwall-perf-classify}
+  outdir=perf/results
+fi
+mkdir -p "$WORK" "$outdir"
+out=$outdir/classify.csv
 make -s "$BUILD/perf/raymarch" BUILD="$BUILD" >/dev/null
 CAM=orbit:azimuth=30,elevation=20
 echo "{\"tiles\": [1, 1], \"tile_px\": [$PX, $PX], \"mullion_px\": [0, 0]}" > "$WORK/wall.json"
@@ -97,7 +106,12 @@ for sv in $stores; do
     awk -v v="$name" -v t="$type" -v m="$m" -v n="$n" -v k="$k" -v s="$samples" -v kp="$kpost" \
         -v c="$cpu" -v cp="$cpost" 'BEGIN {
       mib = n > 0 ? (n + 1) * (n + 1) * 16 / 1048576 : 0
-      printf "%s,%s,%s,%d,%.2f,%.4f,%d,%.0f,%.3f,%.4f,%.0f,%.3f\n", v, t, m, n, mib, k, s, s / k,
-             kp / k, c, s / c, cp / c }' | tee -a "$out"
+      # (in a quick run a time can be 0 at the 10 ms resolution of GNU time)
+      sk = k > 0 ? s / k : 0; rk = k > 0 ? kp / k : 0
+      sc = c > 0 ? s / c : 0; rc = c > 0 ? cp / c : 0
+      printf "%s,%s,%s,%d,%.2f,%.4f,%d,%.0f,%.3f,%.4f,%.0f,%.3f\n", v, t, m, n, mib, k, s, sk, rk,
+             c, sc, rc }' | tee -a "$out"
   done
 done
+[ "${QUICK:-0}" = 1 ] && echo "classify.sh: quick run, CSV in $out"
+exit 0

@@ -161,7 +161,7 @@ lsan_rc=$?
 reports=$(cat "$WORK"/lsan/log.* 2> /dev/null | grep -c 'ERROR: LeakSanitizer')
 asan_errors=$(cat "$WORK"/lsan/log.* 2> /dev/null | grep -c 'ERROR: AddressSanitizer')
 suppressed=$(cat "$WORK"/lsan/log.* 2> /dev/null | awk '/^Suppressions used:/ { on = 1; next } on && $1 ~ /^[0-9]+$/ { b += $2 } END { print b + 0 }')
-frames_done=$(sh tools/csvcol.sh "$WORK/lsan.csv" frame 2> /dev/null | sort -un | wc -l)
+frames_done=$(2> /dev/null sh tools/csvcol.sh "$WORK/lsan.csv" frame | sort -un | wc -l)
 lsan_ok=no
 [ "$lsan_rc" -eq 0 ] && [ "$reports" -eq 0 ] && [ "$asan_errors" -eq 0 ] && [ "$frames_done" -eq 50 ] && lsan_ok=yes
 echo "ranks,frames,exit,leak_reports,asan_errors,suppressed_bytes,ok" > "$lsan_csv"

@@ -28,7 +28,7 @@
 #   QUICK=1 sh perf/soak.sh               20 frames on 2 ranks, seconds: the
 #                                         per-frame CSV only, no judgement,
 #                                         no LeakSanitizer run
-# CSV: perf/results/soak.csv (QUICK: soak_quick.csv), one row per frame and
+# CSV: perf/results/soak.csv (QUICK: $WORK/soak_quick.csv), one row per frame and
 # rank: frame, rank, anon_rss_mib, anon_rss_peak_mib, peak_rss_mib, frame_s,
 # dev_misses, ram_misses; perf/results/soak_summary.csv, one row per rank
 # (mean frame time, base, the two medians, growth %, peak, budget, base +
@@ -52,7 +52,7 @@ RAM=${SOAK_RAM:-64M}
 DEV=${SOAK_DEV:-32M}
 if [ "$QUICK" = 1 ]; then
   FRAMES=${SOAK_FRAMES:-20}; NP=${SOAK_NP:-2}
-  out=perf/results/soak_quick.csv
+  out=${SOAK_OUT:-$WORK/soak_quick.csv}   # a quick run leaves the repository alone
 else
   FRAMES=${SOAK_FRAMES:-1000}; NP=${SOAK_NP:-4}
   out=perf/results/soak.csv

@@ -28,7 +28,7 @@
 #                                                  old policy, same runs
 #   QUICK=1 sh perf/cache.sh                       a 512^3 store, 8 frames:
 #                                                  seconds
-# CSV: perf/results/cache.csv (QUICK: perf/results/cache_quick.csv), one row
+# CSV: perf/results/cache.csv (QUICK: $WORK/cache_quick.csv), one row
 # per policy, configuration and frame; hit rates are of bricks asked for
 # (bricks of a level differ only at the volume's far faces).  A summary
 # (mean and worst frame after the first) goes to stdout.  Stats columns are
@@ -40,7 +40,7 @@ QUICK=${QUICK:-0}
 WORK=${CACHE_WORK:-/tmp/brickwall-perf-cache}
 if [ "$QUICK" = 1 ]; then
   N=${CACHE_N:-512}; BRICK=${CACHE_BRICK:-32}; FRAMES=${CACHE_FRAMES:-8}; TILE=${CACHE_TILE:-192}
-  out=${CACHE_OUT:-perf/results/cache_quick.csv}
+  out=${CACHE_OUT:-$WORK/cache_quick.csv}   # a quick run leaves the repository alone
 else
   N=${CACHE_N:-1024}; BRICK=${CACHE_BRICK:-64}; FRAMES=${CACHE_FRAMES:-24}; TILE=${CACHE_TILE:-256}
   out=${CACHE_OUT:-perf/results/cache.csv}

@@ -35,6 +35,11 @@
 #   PV_CELLS=1              also render ParaView with the voxels as cell
 #                           data on [0,N] (row "paraview-cells"), see below
 #   PV_OUT=FILE             CSV to write (default perf/results/paraview.csv)
+#   BUILD=DIR               where the brickwall tools are (default build)
+#   QUICK=1                 demo:32, 64x64, one round of one repeat, a 1/2
+#                           reference step; CSV into $QUICK_DIR (default a new
+#                           temporary directory): seconds, for
+#                           tests/perf_quick.sh (still nothing without pvbatch)
 #
 # ParaView loads the raw as point data, spacing 1, origin 0.5 (brickwall's
 # voxel i centre is at i+0.5), so its box is [0.5, N-0.5]: the outer half
@@ -49,7 +54,7 @@
 set -eu
 
 cd "$(dirname "$0")/.."
-B=build
+B=${BUILD:-build}
 SIZES=${PV_SIZES:-256}
 IMAGES=${PV_IMAGES:-1024x1024}
 REPEATS=${PV_REPEATS:-5}
@@ -57,6 +62,10 @@ ROUNDS=${PV_ROUNDS:-3}
 REF_STEP=${PV_REF_STEP:-1/16}
 CELLS=${PV_CELLS:-0}
 OUT=${PV_OUT:-perf/results/paraview.csv}
+if [ "${QUICK:-0}" = 1 ]; then
+    SIZES=32 IMAGES=64x64 REPEATS=1 ROUNDS=1 REF_STEP=1/2 CELLS=0
+    OUT=${QUICK_DIR:-$(mktemp -d /tmp/bw_paraview_quick_XXXXXX)}/paraview.csv
+fi
 CAM=orbit:azimuth=30,elevation=20,distance=1.5
 
 for t in pvbatch xvfb-run; do

@@ -9,14 +9,24 @@
 # is repeated PERF_REPEAT times (default 3) after one warm-up; medians are
 # reported; ratio = prep MB/s / baseline MB/s (goal >= 0.5).  CSV on stdout
 # and in perf/results/prep.csv (PERF_APPEND=1 adds rows to an existing one).
+# QUICK=1: a 64^3 volume, bricks 32, one repeat: seconds, CSV into
+# $QUICK_DIR (default a new temporary directory, printed) -- so that
+# tests/perf_quick.sh can run it and the script does not rot.
 set -e
 BUILD=${BUILD:-build}
-SIZES=${PERF_SIZES:-256 512 1024}
-BRICKS=${PERF_BRICKS:-32 64 128 256}
-REPEAT=${PERF_REPEAT:-3}
-WORK=${PERF_WORK:-/tmp/brickwall-perf-prep}
-mkdir -p "$WORK" perf/results
-out=perf/results/prep.csv
+if [ "${QUICK:-0}" = 1 ]; then
+  SIZES=64; BRICKS=32; REPEAT=1; PERF_APPEND=
+  WORK=$(mktemp -d /tmp/bw_prep_quick_XXXXXX); trap 'rm -rf "$WORK"' EXIT
+  outdir=${QUICK_DIR:-$(mktemp -d /tmp/bw_prep_quick_out_XXXXXX)}
+else
+  SIZES=${PERF_SIZES:-256 512 1024}
+  BRICKS=${PERF_BRICKS:-32 64 128 256}
+  REPEAT=${PERF_REPEAT:-3}
+  WORK=${PERF_WORK:-/tmp/brickwall-perf-prep}
+  outdir=perf/results
+fi
+mkdir -p "$WORK" "$outdir"
+out=$outdir/prep.csv
 median() { sort -g | awk '{a[NR]=$1} END {print (NR%2) ? a[(NR+1)/2] : (a[NR/2]+a[NR/2+1])/2}'; }
 now() { date +%s.%N; }
 [ -f "$out" ] && [ -n "$PERF_APPEND" ] || echo "input,dims,input_bytes,store_bytes,brick,levels,seconds,mb_s,peak_rss_mib,baseline_seconds,baseline_mb_s,ratio" | tee "$out"
@@ -60,3 +70,5 @@ for n in $SIZES; do
   done
   rm -rf "$WORK/store"
 done
+[ "${QUICK:-0}" = 1 ] && echo "prep.sh: quick run, CSV in $out"
+exit 0

@@ -13,19 +13,29 @@
 # skipping off, so the samples taken equal the probe's count for the same
 # view (the bricks' owner boxes tile the volume box); values are medians of
 # the two frames.  CSV: perf/results/render.csv.  RENDER_PARAVIEW=0 skips the
-# ParaView comparison.
+# ParaView comparison.  QUICK=1: a 64^3 volume, a 128x128 image, bricks
+# 64 (the probe reads that store), buffers, no ParaView: seconds, CSV into
+# $QUICK_DIR (default a new temporary directory, printed) --
+# tests/perf_quick.sh runs it.
 set -e
 BUILD=${BUILD:-build}
-SIZES=${RENDER_SIZES:-256 512}
-IMAGES=${RENDER_IMAGES:-1024 2048}
-BRICKS=${RENDER_BRICKS:-32 64 128}
-MODES=${RENDER_MODES:-buffer image}
-WORK=${RENDER_WORK:-/tmp/brickwall-perf-render}
-mkdir -p "$WORK" perf/results
-out=perf/results/render.csv
+if [ "${QUICK:-0}" = 1 ]; then
+  SIZES=64; IMAGES=128; BRICKS=64; MODES=buffer; RENDER_PARAVIEW=0
+  WORK=$(mktemp -d /tmp/bw_render_quick_XXXXXX); trap 'rm -rf "$WORK"' EXIT
+  outdir=${QUICK_DIR:-$(mktemp -d /tmp/bw_render_quick_out_XXXXXX)}
+else
+  SIZES=${RENDER_SIZES:-256 512}
+  IMAGES=${RENDER_IMAGES:-1024 2048}
+  BRICKS=${RENDER_BRICKS:-32 64 128}
+  MODES=${RENDER_MODES:-buffer image}
+  WORK=${RENDER_WORK:-/tmp/brickwall-perf-render}
+  outdir=perf/results
+fi
+mkdir -p "$WORK" "$outdir"
+out=$outdir/render.csv
 make -s "$BUILD/perf/raymarch" BUILD="$BUILD" >/dev/null
 CAM=orbit:azimuth=30,elevation=20
-echo "volume,image_px,brick,device_bricks,frame_s,cull_s,fetch_s,upload_s,kernel_s,write_s,samples,kernel_samples_per_s,probe_samples_per_s,kernel_vs_probe" > "$out"
+echo "volume,image_px,brick,device_bricks,frame_s,cull_s,fetch_s,upload_s,kernel_s,write_s,samples,kernel_samples_per_s,probe_samples_per_s,kernel_vs_probe" | tee "$out"
 med2() { awk -v a="$1" -v b="$2" 'BEGIN {printf "%.6f", (a + b) / 2}'; }
 for n in $SIZES; do
   for b in $BRICKS; do
@@ -53,7 +63,9 @@ for n in $SIZES; do
     done
   done
 done
-if [ "${RENDER_PARAVIEW:-1}" = 0 ]; then
+if [ "${QUICK:-0}" = 1 ]; then
+  echo "render.sh: quick run, CSV in $out"
+elif [ "${RENDER_PARAVIEW:-1}" = 0 ]; then
   echo "perf/render.sh: RENDER_PARAVIEW=0: skipping the ParaView comparison"
 elif command -v pvbatch >/dev/null 2>&1 && [ -f perf/paraview.sh ]; then
   sh perf/paraview.sh

@@ -23,7 +23,11 @@ PACKAGES := gcc make pocl-opencl-icd ocl-icd-opencl-dev opencl-headers libopenmp
 # program and absolute path the tests and scripts use comes from a package
 # in these lists (or one every Debian system has).
 TEST_PACKAGES := mricron-data python3 time clang libclang-rt-14-dev \
-                 chromium chromium-driver python3-selenium slurm-wlm munge
+                 chromium chromium-driver python3-selenium slurm-wlm munge \
+                 python3-matplotlib
+# What `make perf` needs beyond PACKAGES: matplotlib for perf/plot.py's
+# charts (under /usr/bin/python3; tests/perf_quick.sh checks them too).
+PERF_PACKAGES := python3-matplotlib
 
 ifeq ($(SANITIZE),)
 BUILD    := $(BUILD_DIR)
@@ -63,7 +67,7 @@ TOOLS    := $(BUILD)/brickwall-prep $(BUILD)/brickwall-info \
 TEST_SRC := $(wildcard tests/test_*.c)
 TESTS    := $(TEST_SRC:tests/%.c=$(BUILD)/tests/%) $(patsubst tests/%.c,$(BUILD)/tests/%,$(wildcard tests/mpi_*.c))
 
-.PHONY: all deps test-deps run test perf fuzz clean
+.PHONY: all deps test-deps perf-deps run test perf fuzz clean
 .SECONDARY:
 all: deps $(TOOLS) $(TESTS)
 
@@ -72,6 +76,8 @@ deps:
 	@PKGS="$(PACKAGES)" sh tools/install.sh
 test-deps: deps
 	@PKGS="$(TEST_PACKAGES)" sh tools/install.sh
+perf-deps: deps
+	@PKGS="$(PERF_PACKAGES)" sh tools/install.sh
 
 $(LIB): $(LIB_OBJ)
 	@mkdir -p $(dir $@)
@@ -110,6 +116,13 @@ $(BUILD)/brickwall-render: $(BUILD)/obj/src/render_main.o $(BUILD)/obj/src/dist.
 $(BUILD)/perf/raymarch: perf/raymarch.c $(LIB) | deps
 	@mkdir -p $(dir $@)
 	$(CC) $(CFLAGS) -O3 -march=native -fno-math-errno $< $(LIB) -o $@ $(LDLIBS)
+# The probes of perf/model.sh: disk, upload and sample counts; MPI Gets.
+$(BUILD)/perf/model_probe: perf/model_probe.c $(LIB) | deps
+	@mkdir -p $(dir $@)
+	$(CC) $(CFLAGS) $< $(LIB) -o $@ $(LDLIBS)
+$(BUILD)/perf/mpi_bw: perf/mpi_bw.c $(BUILD)/obj/src/dist.o $(LIB) | deps
+	@mkdir -p $(dir $@)
+	$(CC) $(CFLAGS) $(MPI_CFLAGS) $< $(BUILD)/obj/src/dist.o $(LIB) -o $@ $(LDLIBS) $(MPI_LIBS)
 
 # MPI test programs (run by tests/mpi.sh under mpirun, not as unit tests).
 $(BUILD)/tests/mpi_%: tests/mpi_%.c $(BUILD)/obj/src/dist.o $(LIB) | deps
@@ -128,10 +141,18 @@ test: all test-deps
 run: all
 	@NP=$(NP) HOSTFILE=$(HOSTFILE) BUILD=$(BUILD) sh tools/demo.sh
 
-perf: all $(BUILD)/perf/raymarch
-	sh perf/prep.sh
-	sh perf/render.sh
-	sh perf/scale.sh
+# Every charted benchmark (CSV under perf/results/; perf/render.sh runs
+# perf/paraview.sh when pvbatch exists), then the charts.  Each script also
+# runs alone, and with QUICK=1 in seconds (tests/perf_quick.sh).  The long
+# ones (perf/big.sh, perf/soak.sh, perf/outofcore.sh) run by name only.
+perf: all perf-deps $(BUILD)/perf/raymarch $(BUILD)/perf/model_probe $(BUILD)/perf/mpi_bw
+	BUILD=$(BUILD) sh perf/prep.sh
+	BUILD=$(BUILD) sh perf/render.sh
+	BUILD=$(BUILD) sh perf/scale.sh
+	BUILD=$(BUILD) sh perf/lod.sh
+	BUILD=$(BUILD) sh perf/study.sh
+	BUILD=$(BUILD) sh perf/model.sh
+	/usr/bin/python3 perf/plot.py
 
 # Fuzzing (tests/fuzz/): one libFuzzer harness per parser, built by clang
 # under ASan+UBSan from the parsers' own sources (not the gcc library), into

@@ -8,7 +8,6 @@
 # with a fake python3 first on its PATH, it must print exactly the expected
 # problems.  Prints PASS/FAIL lines and "deps: N passed, N failed".
 # deps: optional /usr/local/sbin /usr/local/bin -- PATH entries
-# deps: optional /usr/share/nothing/here /usr/share/nothing/c-here /usr/share/nothing/py-here -- the fixture's
 PY=/usr/bin/python3   # Debian's (make test installs it), never the PATH's
 DEBIAN_PATH=/usr/local/sbin:/usr/local/bin:/usr/sbin:/usr/bin:/sbin:/bin
 pass=0; fail=0
@@ -38,6 +37,13 @@ fi
 
 # ---- the check can fail --------------------------------------------------------
 cp -r tests/data/deps-fixture "$T/fix"
+# the fixture's paths that must not exist are made up here, at run time
+# (@ABSENT@ in its files), so no such path stands in the repository
+absent=/usr/share/"$(printf 'bw-deps-absent-%s' $$)"
+[ -e "$absent" ] && { echo "FAIL $absent exists"; exit 1; }
+for f in tests/a.sh tests/lib/m.py tests/fix.c; do
+  sed "s|@ABSENT@|$absent|g" "$T/fix/$f" > "$T/fix/$f.new" && mv "$T/fix/$f.new" "$T/fix/$f"
+done
 mkdir "$T/bin"
 # a python3 shim first on the PATH, as pyenv puts one
 printf '#!/bin/sh\nexec /usr/bin/python3 "$@"\n' > "$T/bin/python3"
@@ -54,13 +60,13 @@ expect "program from a package not listed" '^tests/a\.sh:4: program xxd: (from x
 expect "program listed only for perf/" '^tests/a\.sh:5: program mpirun: from openmpi-bin, which only PERF_PACKAGES brings'
 expect "program inside a function body" '^tests/a\.sh:7: program clinfo: from clinfo, which is neither in'
 expect "python3 resolving outside Debian" "^tests/a\\.sh:16: program python3: resolves to $T/bin/python3, which no Debian package owns"
-expect "nonexistent absolute path" '^tests/a\.sh:15: path /usr/share/nothing/here: does not exist'
+expect "nonexistent absolute path" "^tests/a\\.sh:15: path $absent/here: does not exist"
 expect "heredoc import that does not resolve" '^tests/a\.sh:20: module nosuchmodule_depcheck: /usr/bin/python3 -I cannot import it'
 expect "stale optional declaration" '^tests/a\.sh:2: optional never-used-depcheck: declared optional but never used'
 expect "command built by snprintf for system()" '^tests/fix\.c:7: program xxd: '
-expect "path in a C string" '^tests/fix\.c:7: path /usr/share/nothing/c-here: does not exist'
+expect "path in a C string" "^tests/fix\\.c:7: path $absent/c-here: does not exist"
 expect "module of a .py file" '^tests/lib/m\.py:3: module nosuchmodule_depcheck_py: '
-expect "path in a Python string" '^tests/lib/m\.py:4: path /usr/share/nothing/py-here: does not exist'
+expect "path in a Python string" "^tests/lib/m\\.py:4: path $absent/py-here: does not exist"
 expect "make's \$(CC) in a recipe is cc, from gcc" '^Makefile:8: program cc: from gcc'
 expect "program missing, in a sourced tests/lib file" '^tests/lib/h\.sh:2: program nosuchprogram_depcheck: not found on Debian'"'"'s PATH'
 expect "listed package not installed" '^Makefile:4: package no-such-package-depcheck: in TEST_PACKAGES but not installed'

@@ -12,7 +12,7 @@ cat <<DOC
 clinfo in a heredoc body is not run
 DOC
 if command -v pvbatch-depcheck > /dev/null; then pvbatch-depcheck x; fi
-ls /usr/share/nothing/here /usr/bin/env
+ls @ABSENT@/here /usr/bin/env
 v=$(python3 -c 1)
 /usr/bin/python3 - <<'PY'
 import json

@@ -1,4 +1,4 @@
 import os
 import sibling
 import nosuchmodule_depcheck_py
-print(os.path.exists("/usr/share/nothing/py-here"), sibling)
+print(os.path.exists("@ABSENT@/py-here"), sibling)

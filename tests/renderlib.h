@@ -40,6 +40,21 @@ static inline int teardown(void **state)
     return system(cmd) == 0 ? 0 : -1;
 }
 
+/* Opens the store at dir, or makes it first with o (o->out = dir). */
+static inline struct store *open_or_prep(const char *dir, struct prep_opts *o, const char *what)
+{
+    struct store *s = store_open(dir);
+    if (s)
+        return s;
+    o->out = dir;
+    struct prep_result r;
+    if (prep_store(o, &r) < 0)
+        fail_msg("prep %s: %s", what, bw_errmsg());
+    if (!(s = store_open(dir)))
+        fail_msg("open %s: %s", dir, bw_errmsg());
+    return s;
+}
+
 /* A store of synthetic spec with brick size B (made once, reused). */
 static inline struct store *make_store(const char *spec, int brick)
 {
@@ -48,21 +63,24 @@ static inline struct store *make_store(const char *spec, int brick)
     for (char *p = dir + strlen(tmpdir) + 1; *p; p++)
         if (*p == ':' || *p == ',')
             *p = '_';
-    struct store *s = store_open(dir);
-    if (s)
-        return s;
     struct prep_opts o = {0};
     o.vol.synthetic = spec;
-    o.out = dir;
     o.brick = brick;
     o.shards = 3;
     o.replicated_max = 1;   /* root only: the rest comes from shards */
-    struct prep_result r;
-    if (prep_store(&o, &r) < 0)
-        fail_msg("prep %s: %s", spec, bw_errmsg());
-    if (!(s = store_open(dir)))
-        fail_msg("open %s: %s", dir, bw_errmsg());
-    return s;
+    return open_or_prep(dir, &o, spec);
+}
+
+/* A store of the input file path (e.g. the MRI) named name, made once. */
+static inline struct store *make_store_file(const char *path, const char *name, int brick)
+{
+    char dir[512];
+    snprintf(dir, sizeof dir, "%s/%s_%d", tmpdir, name, brick);
+    struct prep_opts o = {0};
+    o.vol.path = path;
+    o.brick = brick;
+    o.shards = 2;
+    return open_or_prep(dir, &o, path);
 }
 
 struct cam { const char *name; double az, el, dist; int explicit_cam; double pos[3], focal[3]; };

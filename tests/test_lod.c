@@ -298,27 +298,6 @@ static void test_lattice_conservation(void **state)
     store_close(s);
 }
 
-/* A store from a file input (the MRI), made once. */
-static struct store *make_store_file(const char *path, const char *name, int brick)
-{
-    char dir[512];
-    snprintf(dir, sizeof dir, "%s/%s_%d", tmpdir, name, brick);
-    struct store *s = store_open(dir);
-    if (s)
-        return s;
-    struct prep_opts o = {0};
-    o.vol.path = path;
-    o.out = dir;
-    o.brick = brick;
-    o.shards = 2;
-    struct prep_result r;
-    if (prep_store(&o, &r) < 0)
-        fail_msg("prep %s: %s", path, bw_errmsg());
-    if (!(s = store_open(dir)))
-        fail_msg("open %s: %s", dir, bw_errmsg());
-    return s;
-}
-
 /* Bytes of the leaves of a cut (what a frame fetches at most). */
 static uint64_t cut_bytes(const struct store *s, const struct lod_cut *c)
 {

@@ -21,6 +21,8 @@ struct renderer {
     struct cull_tf ctf;
     struct cull_list list;
     int64_t *miss, miss_cap;   /* bricks of the tile not on the device */
+    int32_t (*rect)[4];        /* per r->list entry: its pixels on the tile, */
+    int64_t rect_cap;          /* [i0, i1) x [j0, j1) (keep_visible) */
     int have_tf;
     struct render_clip clip;
     int (*stop)(void *ctx);
@@ -112,6 +114,7 @@ void renderer_destroy(struct renderer *r)
     cull_tf_free(&r->ctf);
     cull_list_free(&r->list);
     free(r->miss);
+    free(r->rect);
     free(r);
 }
 
@@ -334,10 +337,10 @@ static void set_stand_in_params(bw_brick_params *p, const struct renderer *r, in
     p->outer = outer_faces(r, lo, hi);
 }
 
-/* Draws the bricks of r->list (front to back, each with a non-empty
- * rectangle on the tile) into out. */
+/* Draws the bricks of r->list (front to back, each with its non-empty
+ * rectangle r->rect on the tile, from keep_visible) into out. */
 static int draw_list(struct renderer *r, const struct view *v, int lod, int64_t x0, int64_t y0,
-                     int w, int h, int step, struct image *out, struct render_stats *st)
+                     int step, struct image *out, struct render_stats *st)
 {
     int ow = out->w, oh = out->h, rc;
     st->tiles++;
@@ -362,15 +365,12 @@ static int draw_list(struct renderer *r, const struct view *v, int lod, int64_t 
     double fetch = 0, draw_start = bw_now();
     for (int64_t i = 0; i < r->list.n; i++) {
         int64_t id = r->list.ids[i];
-        int i0, j0, i1, j1;
-        double lo[3], hi[3];
+        int i0 = r->rect[i][0], j0 = r->rect[i][1], i1 = r->rect[i][2], j1 = r->rect[i][3];
         if (r->stop && r->stop(r->stop_ctx)) {
             if ((rc = bwcl_finish(r->cl)) < 0)
                 return rc;
             return RENDER_ABORTED;
         }
-        brick_box(r, id, lod, lo, hi);
-        cull_box_rect(v, lo, hi, (double)x0, (double)y0, w, h, &i0, &j0, &i1, &j1);
         set_brick_params(&p, r, id, lod);
         /* full-density pixels [i0, i1) are coarse pixels [i0/step, ceil(i1/step)) */
         p.rect_x0 = i0 / step;
@@ -437,10 +437,19 @@ static int draw_list(struct renderer *r, const struct view *v, int lod, int64_t 
 }
 
 /* Keeps the bricks of r->list whose (clipped) box covers some pixel of the
- * tile. */
-static void keep_visible(struct renderer *r, const struct view *v, int lod, int64_t x0,
-                         int64_t y0, int w, int h)
+ * tile, and their pixel rectangles (r->rect) for draw_list.  0 or
+ * -BW_ENOMEM. */
+static int keep_visible(struct renderer *r, const struct view *v, int lod, int64_t x0,
+                        int64_t y0, int w, int h)
 {
+    if (r->list.n > r->rect_cap) {
+        int32_t (*q)[4] = realloc(r->rect, sizeof *q * (size_t)r->list.n);
+        if (!q)
+            return bw_error(BW_ENOMEM, "renderer: no memory for %lld brick rectangles",
+                            (long long)r->list.n);
+        r->rect = q;
+        r->rect_cap = r->list.n;
+    }
     int64_t ndraw = 0;
     for (int64_t i = 0; i < r->list.n; i++) {
         int64_t id = r->list.ids[i];
@@ -451,9 +460,14 @@ static void keep_visible(struct renderer *r, const struct view *v, int lod, int6
         cull_box_rect(v, lo, hi, (double)x0, (double)y0, w, h, &i0, &j0, &i1, &j1);
         if (i1 <= i0 || j1 <= j0)
             continue;
+        r->rect[ndraw][0] = i0;
+        r->rect[ndraw][1] = j0;
+        r->rect[ndraw][2] = i1;
+        r->rect[ndraw][3] = j1;
         r->list.ids[ndraw++] = id;
     }
     r->list.n = ndraw;
+    return 0;
 }
 
 int renderer_tile(struct renderer *r, const struct view *v, int64_t x0, int64_t y0,
@@ -467,9 +481,10 @@ int renderer_tile(struct renderer *r, const struct view *v, int64_t x0, int64_t 
                    r->o.empty_skip ? &r->ctf : NULL, &r->list);
     if (rc < 0)
         return rc;
-    keep_visible(r, v, 0, x0, y0, w, h);
+    if ((rc = keep_visible(r, v, 0, x0, y0, w, h)) < 0)
+        return rc;
     st->cull_s += bw_now() - t0;
-    return draw_list(r, v, 0, x0, y0, w, h, 1, out, st);
+    return draw_list(r, v, 0, x0, y0, 1, out, st);
 }
 
 static int list_push(struct cull_list *l, int64_t id)
@@ -520,7 +535,8 @@ int renderer_tile_pass(struct renderer *r, const struct view *v, const struct lo
     }
     if (rc < 0)
         return rc;
-    keep_visible(r, v, 1, x0, y0, w, h);
+    if ((rc = keep_visible(r, v, 1, x0, y0, w, h)) < 0)
+        return rc;
     st->cull_s += bw_now() - t0;
-    return draw_list(r, v, 1, x0, y0, w, h, step, out, st);
+    return draw_list(r, v, 1, x0, y0, step, out, st);
 }

@@ -22,6 +22,7 @@
  */
 #define _POSIX_C_SOURCE 200809L
 #include "camera.h"
+#include "vec3.h"
 
 #include "bw.h"
 #include "json.h"
@@ -41,34 +42,6 @@
 
 static const double deg = 3.14159265358979323846 / 180.0;
 
-static double dot3(const double a[3], const double b[3])
-{
-    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
-}
-
-static void cross3(const double a[3], const double b[3], double c[3])
-{
-    double x = a[1] * b[2] - a[2] * b[1];
-    double y = a[2] * b[0] - a[0] * b[2];
-    double z = a[0] * b[1] - a[1] * b[0];
-    c[0] = x;
-    c[1] = y;
-    c[2] = z;
-}
-
-static double norm3(const double a[3]) { return sqrt(dot3(a, a)); }
-
-/* Normalises a in place; returns its former length. */
-static double normalize3(double a[3])
-{
-    double n = norm3(a);
-    if (n > 0)
-        for (int i = 0; i < 3; i++)
-            a[i] /= n;
-    return n;
-}
-
-
 /* Checks that position, focal point and view_up define a camera. */
 static int check_explicit(const char *what, const struct camera *c)
 {
@@ -77,19 +50,19 @@ static int check_explicit(const char *what, const struct camera *c)
         d[i] = c->focal_point[i] - c->position[i];
         u[i] = c->view_up[i];
     }
-    if (!(normalize3(d) > 0) || !isfinite(d[0] + d[1] + d[2]))
+    if (!(vec3_normalize(d) > 0) || !isfinite(d[0] + d[1] + d[2]))
         return bw_error(BW_EARG,
                         "%s: field 'focal_point': [%.15g, %.15g, %.15g] equals "
                         "'position': the view direction has zero length", what,
                         c->focal_point[0], c->focal_point[1],
                         c->focal_point[2]);
-    if (!(normalize3(u) > 0) || !isfinite(u[0] + u[1] + u[2]))
+    if (!(vec3_normalize(u) > 0) || !isfinite(u[0] + u[1] + u[2]))
         return bw_error(BW_EARG,
                         "%s: field 'view_up': [%.15g, %.15g, %.15g] has zero "
                         "length", what, c->view_up[0], c->view_up[1],
                         c->view_up[2]);
-    cross3(d, u, x);
-    if (norm3(x) < PARALLEL_EPS)
+    vec3_cross(d, u, x);
+    if (vec3_norm(x) < PARALLEL_EPS)
         return bw_error(BW_EARG,
                         "%s: field 'view_up': [%.15g, %.15g, %.15g] is "
                         "parallel to the view direction [%.15g, %.15g, %.15g]",
@@ -286,8 +259,8 @@ static void rotate_about(double p[3], const double centre[3],
     double v[3], kxv[3], kv, ct = cos(t), st = sin(t);
     for (int i = 0; i < 3; i++)
         v[i] = p[i] - centre[i];
-    cross3(k, v, kxv);
-    kv = dot3(k, v);
+    vec3_cross(k, v, kxv);
+    kv = vec3_dot(k, v);
     for (int i = 0; i < 3; i++)
         p[i] = centre[i] + v[i] * ct + kxv[i] * st + k[i] * kv * (1 - ct);
 }
@@ -362,17 +335,17 @@ int camera_view(const struct camera *c, const double box_lo[3],
             return rc;
         memcpy(pos, c->position, sizeof pos);
         memcpy(k, c->view_up, sizeof k);
-        normalize3(k);
+        vec3_normalize(k);
         if (spin != 0)
             rotate_about(pos, c->focal_point, k, spin * deg);
         for (int i = 0; i < 3; i++) {
             r.eye[i] = pos[i];
             r.dir[i] = c->focal_point[i] - pos[i];
         }
-        normalize3(r.dir);
-        cross3(r.dir, k, r.right);
-        normalize3(r.right);
-        cross3(r.right, r.dir, r.up);
+        vec3_normalize(r.dir);
+        vec3_cross(r.dir, k, r.right);
+        vec3_normalize(r.right);
+        vec3_cross(r.right, r.dir, r.up);
     }
     r.tan_half = tan(0.5 * va * deg);
     r.aspect = (double)W / (double)H;
@@ -406,11 +379,11 @@ static void side_plane(const struct view *v, double s, double t, double u,
     double n[3];
     for (int i = 0; i < 3; i++)
         n[i] = s * v->right[i] + t * v->up[i] + u * v->dir[i];
-    normalize3(n);
+    vec3_normalize(n);
     pl[0] = n[0];
     pl[1] = n[1];
     pl[2] = n[2];
-    pl[3] = -dot3(n, v->eye);
+    pl[3] = -vec3_dot(n, v->eye);
 }
 
 void view_frustum(const struct view *v, double x0, double y0, double w,
@@ -428,8 +401,8 @@ void view_frustum(const struct view *v, double x0, double y0, double w,
         planes[4][i] = v->dir[i];
         planes[5][i] = -v->dir[i];
     }
-    planes[4][3] = -dot3(v->dir, v->eye) - near;
-    planes[5][3] = dot3(v->dir, v->eye) + far;
+    planes[4][3] = -vec3_dot(v->dir, v->eye) - near;
+    planes[5][3] = vec3_dot(v->dir, v->eye) + far;
 }
 
 int view_project(const struct view *v, const double p[3], double *x, double *y,
@@ -438,12 +411,12 @@ int view_project(const struct view *v, const double p[3], double *x, double *y,
     double q[3], t, X, Y;
     for (int i = 0; i < 3; i++)
         q[i] = p[i] - v->eye[i];
-    t = dot3(q, v->dir);
+    t = vec3_dot(q, v->dir);
     *depth = t;
     if (!(t > 0))
         return 0;
-    X = dot3(q, v->right) / t;
-    Y = dot3(q, v->up) / t;
+    X = vec3_dot(q, v->right) / t;
+    Y = vec3_dot(q, v->up) / t;
     *x = (X / (v->aspect * v->tan_half) + 1.0) * 0.5 * (double)v->canvas_w;
     *y = (1.0 - Y / v->tan_half) * 0.5 * (double)v->canvas_h;
     return 1;

@@ -18,6 +18,7 @@
 
 #include "bw.h"
 #include "json.h"
+#include "vec3.h"
 
 #include <cjson/cJSON.h>
 #include <errno.h>
@@ -64,41 +65,6 @@ struct cam_path {
     struct key *k;
 };
 
-/* ---- small vector helpers ---------------------------------------------- */
-
-static double dot3(const double a[3], const double b[3])
-{
-    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
-}
-
-static void cross3(const double a[3], const double b[3], double c[3])
-{
-    double x = a[1] * b[2] - a[2] * b[1];
-    double y = a[2] * b[0] - a[0] * b[2];
-    double z = a[0] * b[1] - a[1] * b[0];
-    c[0] = x;
-    c[1] = y;
-    c[2] = z;
-}
-
-static double norm3(const double a[3]) { return sqrt(dot3(a, a)); }
-
-/* Normalises a in place (when non-zero and finite); returns its former
- * length.  Scaled first, so that huge or tiny vectors do not overflow or
- * underflow on the way. */
-static double normalize3(double a[3])
-{
-    double m = fmax(fabs(a[0]), fmax(fabs(a[1]), fabs(a[2]))), n;
-    if (!(m > 0) || !isfinite(m))
-        return m;
-    for (int i = 0; i < 3; i++)
-        a[i] /= m;
-    n = norm3(a);
-    for (int i = 0; i < 3; i++)
-        a[i] /= n;
-    return n * m;
-}
-
 static int finite3(const double a[3])
 {
     return isfinite(a[0]) && isfinite(a[1]) && isfinite(a[2]);
@@ -116,12 +82,12 @@ static void view_frame(const double pos[3], const double foc[3],
         dir[i] = foc[i] - pos[i];
         k[i] = k_in[i];
     }
-    normalize3(dir);
-    normalize3(k);
-    cross3(dir, k, right);
-    *sin_out = normalize3(right);
-    cross3(right, dir, up);
-    normalize3(up);
+    vec3_normalize(dir);
+    vec3_normalize(k);
+    vec3_cross(dir, k, right);
+    *sin_out = vec3_normalize(right);
+    vec3_cross(right, dir, up);
+    vec3_normalize(up);
 }
 
 /* ---- reading ----------------------------------------------------------- */
@@ -166,9 +132,9 @@ static enum fault camera_fault(const double pos[3], const double foc[3],
     }
     if (!finite3(dir))
         return CAM_NONFINITE;   /* finite, but 1e308 - -1e308 overflows */
-    if (!(normalize3(dir) > 0))
+    if (!(vec3_normalize(dir) > 0))
         return CAM_NO_DIR;
-    if (!(normalize3(u) > 0))
+    if (!(vec3_normalize(u) > 0))
         return CAM_NO_UP;
     view_frame(pos, foc, up, dir, u, &s);
     return s < PARALLEL_EPS ? CAM_PARALLEL : CAM_OK;
@@ -277,8 +243,8 @@ static int parse_key(const char *file, const cJSON *obj, int i,
     view_frame(k->p[EYE], k->p[FOCAL], k->up_given, d, k->up, &s);
     if (prev) {
         double x[3];
-        cross3(prev->up, k->up, x);
-        if (norm3(x) < PARALLEL_EPS && dot3(prev->up, k->up) < 0)
+        vec3_cross(prev->up, k->up, x);
+        if (vec3_norm(x) < PARALLEL_EPS && vec3_dot(prev->up, k->up) < 0)
             return bw_error(BW_EFORMAT,
                             "%s: field 'keyframes[%d].view_up': [%.15g, "
                             "%.15g, %.15g] gives the opposite up to "
@@ -328,7 +294,7 @@ static void spline_tangents(struct key *k, int n, int w)
         double h = to->time - from->time, c[3], cn2, a, cl;
         for (int j = 0; j < 3; j++)
             c[j] = (to->p[w][j] - from->p[w][j]) / h;
-        cn2 = dot3(c, c);
+        cn2 = vec3_dot(c, c);
         if (!(cn2 > 0)) {
             /* End and neighbour coincide: the path rests at the end. */
             for (int j = 0; j < 3; j++)
@@ -336,7 +302,7 @@ static void spline_tangents(struct key *k, int n, int w)
             continue;
         }
         /* m_b = a c + q with q perpendicular to c; reflected: a c - q. */
-        a = dot3(b->m[w], c) / cn2;
+        a = vec3_dot(b->m[w], c) / cn2;
         cl = a < 0 ? 0 : a > 3 ? 3 : a;
         for (int j = 0; j < 3; j++)
             e->m[w][j] = cl * c[j] - (b->m[w][j] - a * c[j]);
@@ -360,8 +326,8 @@ static void slerp(const double a[3], const double b[3], double s,
                   double out[3])
 {
     double x[3], w, sw, wa, wb;
-    cross3(a, b, x);
-    w = atan2(norm3(x), dot3(a, b));
+    vec3_cross(a, b, x);
+    w = atan2(vec3_norm(x), vec3_dot(a, b));
     if (w < 1e-6) {
         /* sin(w s)/sin(w) = s to within w^2/6: plain lerp. */
         wa = 1 - s;
@@ -373,7 +339,7 @@ static void slerp(const double a[3], const double b[3], double s,
     }
     for (int j = 0; j < 3; j++)
         out[j] = wa * a[j] + wb * b[j];
-    normalize3(out);
+    vec3_normalize(out);
 }
 
 /* The camera on segment i at fraction s in [0, 1]: position, focal point,
@@ -396,7 +362,7 @@ static void eval_segment(const struct cam_path *p, int i, double s,
         *angle = e->angle;
         for (int j = 0; j < 3; j++)
             dir[j] = foc[j] - pos[j];
-        *dist = normalize3(dir);
+        *dist = vec3_normalize(dir);
         *upsin = 1;
         return;
     }
@@ -405,12 +371,12 @@ static void eval_segment(const struct cam_path *p, int i, double s,
     *angle = a->angle + s * (b->angle - a->angle);
     for (int j = 0; j < 3; j++)
         dir[j] = foc[j] - pos[j];
-    *dist = normalize3(dir);
+    *dist = vec3_normalize(dir);
     slerp(a->up, b->up, s, u);
-    ud = dot3(u, dir);
+    ud = vec3_dot(u, dir);
     for (int j = 0; j < 3; j++)
         up[j] = u[j] - ud * dir[j];
-    *upsin = normalize3(up);
+    *upsin = vec3_normalize(up);
 }
 
 /* Segment holding t (in [0, 1]) and the fraction along it. */
@@ -445,8 +411,8 @@ static int scan_path(const struct cam_path *p)
         double d[3];
         for (int j = 0; j < 3; j++)
             d[j] = p->k[i].p[FOCAL][j] - p->k[i].p[EYE][j];
-        if (norm3(d) > scale)
-            scale = norm3(d);
+        if (vec3_norm(d) > scale)
+            scale = vec3_norm(d);
     }
     for (int i = 0; i + 1 < p->n; i++) {
         double h = p->k[i + 1].time - p->k[i].time;
@@ -474,7 +440,7 @@ static int scan_path(const struct cam_path *p)
                                 "view_up is parallel to the view direction "
                                 "[%.15g, %.15g, %.15g]", p->file, t, i, i + 1,
                                 dir[0], dir[1], dir[2]);
-            if (have_prev && dot3(dir, prev_dir) < cos_max)
+            if (have_prev && vec3_dot(dir, prev_dir) < cos_max)
                 return bw_error(BW_EFORMAT,
                                 "%s: the path is degenerate between times "
                                 "%.9g and %.9g (between keyframes[%d] and "
@@ -482,15 +448,15 @@ static int scan_path(const struct cam_path *p)
                                 "%.1f degrees, the eye passes through or "
                                 "close by the focal point", p->file, prev_t,
                                 t, i, i + 1,
-                                deg_per_rad * acos(fmax(-1, dot3(dir, prev_dir))));
-            if (have_prev && dot3(up, prev_up) < cos_max)
+                                deg_per_rad * acos(fmax(-1, vec3_dot(dir, prev_dir))));
+            if (have_prev && vec3_dot(up, prev_up) < cos_max)
                 return bw_error(BW_EFORMAT,
                                 "%s: the path is degenerate between times "
                                 "%.9g and %.9g (between keyframes[%d] and "
                                 "keyframes[%d]): view_up turns %.1f degrees, "
                                 "it passes close by the view direction",
                                 p->file, prev_t, t, i, i + 1,
-                                deg_per_rad * acos(fmax(-1, dot3(up, prev_up))));
+                                deg_per_rad * acos(fmax(-1, vec3_dot(up, prev_up))));
             memcpy(prev_dir, dir, sizeof dir);
             memcpy(prev_up, up, sizeof up);
             prev_t = t;

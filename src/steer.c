@@ -1,38 +1,24 @@
 /* steer.c - the steered state and its commands; see steer.h. */
 #include "steer.h"
+#include "vec3.h"
 
 #include <math.h>
 #include <string.h>
 
 static const double deg = 3.14159265358979323846 / 180.0;
 
-static double dot3(const double a[3], const double b[3])
-{
-    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
-}
-
-static void cross3(const double a[3], const double b[3], double out[3])
-{
-    out[0] = a[1] * b[2] - a[2] * b[1];
-    out[1] = a[2] * b[0] - a[0] * b[2];
-    out[2] = a[0] * b[1] - a[1] * b[0];
-}
-
+/* 0 when v had a non-zero, finite length and is now unit; -1 otherwise. */
 static int normalise(double v[3])
 {
-    double n = sqrt(dot3(v, v));
-    if (!(n > 0) || !isfinite(n))
-        return -1;
-    for (int a = 0; a < 3; a++)
-        v[a] /= n;
-    return 0;
+    double n = vec3_normalize(v);
+    return n > 0 && isfinite(n) ? 0 : -1;
 }
 
 /* Rotates v about unit axis k by angle t (Rodrigues). */
 static void rotate(double v[3], const double k[3], double t)
 {
-    double c = cos(t), s = sin(t), kv[3], kd = dot3(k, v), r[3];
-    cross3(k, v, kv);
+    double c = cos(t), s = sin(t), kv[3], kd = vec3_dot(k, v), r[3];
+    vec3_cross(k, v, kv);
     for (int a = 0; a < 3; a++)
         r[a] = v[a] * c + kv[a] * s + k[a] * kd * (1 - c);
     memcpy(v, r, sizeof r);
@@ -86,7 +72,7 @@ static int orbit(struct steer *st, double az, double el)
     rotate(off, up, az * deg);
     for (int a = 0; a < 3; a++)
         dir[a] = -off[a];
-    cross3(dir, up, right);
+    vec3_cross(dir, up, right);
     if (normalise(right) < 0)
         return bw_error(BW_EARG, "orbit: the view direction is parallel to the view up");
     rotate(off, right, el * deg);
@@ -94,7 +80,7 @@ static int orbit(struct steer *st, double az, double el)
     for (int a = 0; a < 3; a++)
         dir[a] = -off[a];
     rotate(up, right, el * deg);
-    double d2 = dot3(dir, dir), k = dot3(up, dir) / d2;
+    double d2 = vec3_dot(dir, dir), k = vec3_dot(up, dir) / d2;
     for (int a = 0; a < 3; a++)
         up[a] -= k * dir[a];
     if (normalise(up) < 0 || normalise(dir) < 0)
@@ -122,14 +108,14 @@ static int pan(struct steer *st, const double d[2])
     double dir[3], right[3], up[3];
     for (int a = 0; a < 3; a++)
         dir[a] = st->cam.focal_point[a] - st->cam.position[a];
-    double dist = sqrt(dot3(dir, dir));
+    double dist = sqrt(vec3_dot(dir, dir));
     memcpy(up, st->cam.view_up, sizeof up);
     if (normalise(dir) < 0)
         return bw_error(BW_EARG, "pan: the camera sits on its focal point");
-    cross3(dir, up, right);
+    vec3_cross(dir, up, right);
     if (normalise(right) < 0)
         return bw_error(BW_EARG, "pan: the view direction is parallel to the view up");
-    cross3(right, dir, up);
+    vec3_cross(right, dir, up);
     /* world size of a canvas pixel at the focal distance */
     double px = 2.0 * dist * tan(0.5 * st->cam.view_angle * deg) / (double)st->canvas_h;
     for (int a = 0; a < 3; a++) {
@@ -146,7 +132,7 @@ static int camera(struct steer *st, const struct camera *c)
     for (int a = 0; a < 3; a++)
         dir[a] = c->focal_point[a] - c->position[a];
     memcpy(up, c->view_up, sizeof up);
-    cross3(dir, up, r);
+    vec3_cross(dir, up, r);
     if (normalise(dir) < 0 || normalise(r) < 0)
         return bw_error(BW_EARG, "camera: position on the focal point, or view_up "
                         "parallel to the view direction");

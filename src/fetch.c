@@ -277,7 +277,9 @@ static const void *acquire(void *ctx, int64_t id)
     }
     void *p = ramcache_get(f->rc, id);
     if (p) {
+        const struct store_brick *hb = store_brick(f->s, id);
         f->st.ram_hits++;
+        f->st.ram_hit_bytes += hb ? hb->size : 0;
         return p;
     }
     const struct store_brick *b = store_brick(f->s, id);

@@ -45,6 +45,7 @@ struct fetch_remote {
 
 struct fetch_stats {
     uint64_t ram_hits, ram_misses;
+    uint64_t ram_hit_bytes;    /* payload bytes of the RAM hits */
     uint64_t local_reads, local_bytes;
     uint64_t remote_gets, remote_bytes;
     double local_s, remote_s;

@@ -400,6 +400,9 @@ static int draw_list(struct renderer *r, const struct view *v, int lod, int64_t 
                 return rc;
             if (data < 0)
                 continue;
+        } else {
+            const struct store_brick *sb = store_brick(r->s, id);
+            st->dev_hit_bytes += sb ? (int64_t)sb->size : 0;
         }
         rc = devcache_get(r->dc, data, p.dims, payload, &db);
         if (payload)

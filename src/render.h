@@ -66,6 +66,7 @@ struct render_clip {
 struct render_stats {
     int64_t tiles, bricks_visible, bricks_drawn;
     int64_t dev_hits, dev_misses, bytes_uploaded;
+    int64_t dev_hit_bytes;   /* store bytes (store_brick size) of the device hits */
     double cull_s, fetch_s, upload_s, kernel_s, readback_s;
 };
 

@@ -683,6 +683,8 @@ static int render_pass(struct job *j, int frame, const struct view *v, int pass,
     r.disk_reads = (int64_t)(f1.local_reads - f0.local_reads);
     r.disk_bytes = (int64_t)(f1.local_bytes - f0.local_bytes);
     r.disk_s = f1.local_s - f0.local_s;
+    r.device_hit_bytes = st.dev_hit_bytes;
+    r.ram_hit_bytes = (int64_t)(f1.ram_hit_bytes - f0.ram_hit_bytes);
     r.corrupt_bricks = (int64_t)(f1.corrupt_bricks - f0.corrupt_bricks);
     r.cull_s = st.cull_s;
     r.fetch_s = st.fetch_s;

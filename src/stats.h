@@ -81,7 +81,11 @@
     X(PREFETCH_USED_BYTES, prefetch_used_bytes, I64, SUM, STATS_FMT_I64,                    \
       "prefetched bytes that were then drawn")                                              \
     X(ANON_RSS_PEAK_MIB, anon_rss_peak_mib, F64, MAX, "%.1f",                               \
-      "highest RssAnon sampled during the frame, MiB")
+      "highest RssAnon sampled during the frame, MiB")                                     \
+    X(DEVICE_HIT_BYTES, device_hit_bytes, I64, SUM, STATS_FMT_I64,                          \
+      "store bytes of the bricks found on the device (dev_hits)")                        \
+    X(RAM_HIT_BYTES, ram_hit_bytes, I64, SUM, STATS_FMT_I64,                                \
+      "store bytes of the bricks found in the RAM cache (ram_hits)")
 
 enum stats_type { STATS_I64, STATS_F64 };
 enum stats_sum { STATS_NONE, STATS_SUM, STATS_MAX };

@@ -1,0 +1,69 @@
+#!/bin/sh
+# tests/outofcore.sh - out of core in small (issue 12): demo:256 with bricks
+# of 32 on one 256x256 tile, --lod-error 0 (729 finest bricks, 36.8 MB a
+# frame), early termination and empty skipping off, --ram-mem 16M
+# --device-mem 8M, a 1-degree orbit.
+#   - frames 1-3 fetch (disk + remote bytes) at most 75% of frame 0's bytes,
+#     and their tiles are byte-identical to a render with large budgets;
+#   - the bytes by source add up: every frame draws all 729 bricks, so
+#     device_hit_bytes + ram_hit_bytes + the bytes fetched for this frame
+#     (disk_bytes + remote_bytes - prefetch_bytes) is frame 0's total, on
+#     1 and 3 ranks.
+BUILD=${BUILD:-build}
+T=$(mktemp -d /tmp/bw_outofcore_XXXXXX)
+trap 'rm -rf "$T"' EXIT
+pass=0; fail=0
+ok() { pass=$((pass + 1)); echo "PASS $1"; }
+bad() { fail=$((fail + 1)); echo "FAIL $1"; }
+same_dir() {  # A B: every PNG of A is in B, byte for byte, and A has some
+  n=0
+  for f in "$1"/*.png; do cmp -s "$f" "$2/$(basename "$f")" || return 1; n=$((n + 1)); done
+  [ "$n" -gt 0 ]
+}
+"$BUILD/brickwall-prep" --synthetic demo:256 --brick 32 --shards 3 -o "$T/s" --quiet >/dev/null || bad "prep"
+. tests/lib/device.sh
+need_device outofcore "$T/s"
+printf '{"tiles": [1, 1], "tile_px": [256, 256], "mullion_px": [0, 0]}\n' > "$T/wall.json"
+R="$BUILD/brickwall-render --store $T/s --wall $T/wall.json --tf rainbow --lod-error 0 --ert 1
+   --no-empty-skip --frames 360 --max-frames 4 --quiet"
+SMALL="--ram-mem 16M --device-mem 8M"
+# per frame of a stats file, summed over ranks: frame, fetched bytes (disk +
+# remote), bytes by source for this frame, bricks drawn
+sums() {
+  sh tools/csvcol.sh "$1" frame disk_bytes remote_bytes prefetch_bytes device_hit_bytes \
+    ram_hit_bytes bricks_drawn |
+    awk -F, '{f[$1] += $2 + $3; s[$1] += $5 + $6 + $2 + $3 - $4; b[$1] += $7}
+             END {for (k in f) printf "%d %.0f %.0f %d\n", k, f[k], s[k], b[k]}' | sort -n
+}
+
+$R --ram-mem 1G --device-mem 1G --out "$T/big" --stats "$T/big.csv" || bad "large-budget render"
+$R $SMALL --out "$T/small" --stats "$T/small.csv" || bad "small-budget render"
+sums "$T/small.csv" > "$T/small.txt"
+f0=$(awk '$1 == 0 {print $2}' "$T/small.txt")
+b0=$(awk '$1 == 0 {print $4}' "$T/small.txt")
+[ "$b0" = 729 ] && [ "${f0:-0}" -gt 36000000 ] && ok "frame 0 draws 729 bricks and fetches $f0 bytes" ||
+  bad "frame 0: $b0 bricks, $f0 bytes (wanted 729 and about 36.8 MB)"
+worst=$(awk -v f0="$f0" '$1 >= 1 && $1 <= 3 {r = $2 / f0; if (r > w) w = r} END {printf "%.3f", w}' "$T/small.txt")
+n13=$(awk '$1 >= 1 && $1 <= 3' "$T/small.txt" | wc -l)
+[ "$n13" = 3 ] && awk -v w="$worst" 'BEGIN {exit !(w <= 0.75)}' &&
+  ok "frames 1-3 fetch at most $worst of frame 0's bytes (<= 0.75)" ||
+  bad "frames 1-3 fetch up to $worst of frame 0's bytes ($n13 frames; goal <= 0.75)"
+same_dir "$T/big" "$T/small" && ok "16M/8M tiles byte-identical to 1G/1G" || bad "small budgets change the picture"
+awk -v t="$f0" '$3 != t {bad = 1} END {exit bad}' "$T/small.txt" &&
+  ok "device + RAM hits + fetched bytes = $f0 in every frame" ||
+  { bad "bytes by source do not add up to $f0:"; cat "$T/small.txt"; }
+# large budgets: frames 1-3 are all device hits
+sh tools/csvcol.sh "$T/big.csv" frame device_hit_bytes ram_hit_bytes disk_bytes |
+  awk -F, -v t="$f0" '$1 >= 1 && ($2 != t || $3 != 0 || $4 != 0) {bad = 1} END {exit bad}' &&
+  ok "large budgets: frames 1-3 draw all $f0 bytes from the device" || bad "large budgets: device_hit_bytes"
+
+sh tools/mpirun.sh 3 $R $SMALL --out "$T/small3" --stats "$T/small3.csv" > "$T/small3.log" 2>&1 ||
+  { bad "3 ranks"; tail -3 "$T/small3.log"; }
+sums "$T/small3.csv" > "$T/small3.txt"
+same_dir "$T/big" "$T/small3" && ok "3 ranks, 16M/8M: tiles byte-identical" || bad "3 ranks change the picture"
+awk -v t="$f0" '$3 != t {bad = 1} END {exit bad || NR != 4}' "$T/small3.txt" &&
+  ok "3 ranks: device + RAM hits + fetched bytes = $f0 in every frame" ||
+  { bad "3 ranks: bytes by source:"; cat "$T/small3.txt"; }
+
+echo "outofcore: $pass passed, $fail failed"
+[ "$fail" -eq 0 ]

@@ -13,6 +13,8 @@ struct level_state {
     void *down;              /* coarser slice being produced */
     uint32_t *crc;           /* per brick of the level */
     uint16_t *vmin, *vmax;
+    uint8_t *cmin, *cmax;    /* rgba8: 4 per brick */
+    uint32_t *lmin, *lmax;   /* rgba8: luminance x 10000 per brick */
     unsigned char **buf;     /* row mode: per brick, its payload so far */
     int64_t count;           /* bricks in the level (buf's length) */
 };
@@ -23,6 +25,8 @@ struct bricker {
     int vsize;
     int row_mode;
     void *plane;             /* one brick z-plane */
+    uint8_t *scratch;        /* rgba8: three one-channel planes for
+                                downsample_rgba8 */
     struct level_state lv[OCT_MAX_LEVELS];
 };
 
@@ -39,8 +43,10 @@ size_t bricker_memory(const struct store_writer *w, enum bw_type type)
     size_t n = (size_t)lay->brick * (size_t)lay->brick * (size_t)vsize + (16u << 20);
     for (int l = 0; l < lay->nlevels; l++) {
         n += 2 * slice_bytes(&lay->level[l], vsize);
-        n += (size_t)lay->level[l].count * 8;
+        n += (size_t)lay->level[l].count * (type == BW_RGBA8 ? 24 : 8);
     }
+    if (type == BW_RGBA8) /* downsample_rgba8's one-channel planes */
+        n += 3 * slice_bytes(&lay->level[lay->nlevels - 1], 1);
     return n;
 }
 
@@ -76,8 +82,13 @@ void bricker_destroy(struct bricker *b)
         free(b->lv[l].crc);
         free(b->lv[l].vmin);
         free(b->lv[l].vmax);
+        free(b->lv[l].cmin);
+        free(b->lv[l].cmax);
+        free(b->lv[l].lmin);
+        free(b->lv[l].lmax);
     }
     free(b->plane);
+    free(b->scratch);
     free(b);
 }
 
@@ -93,6 +104,11 @@ struct bricker *bricker_create(struct store_writer *w, enum bw_type type, int ro
     b->plane = malloc((size_t)b->lay->brick * (size_t)b->lay->brick * (size_t)b->vsize);
     if (!b->plane)
         goto nomem;
+    if (type == BW_RGBA8) {
+        const struct oct_level *fin = &b->lay->level[b->lay->nlevels - 1];
+        if (!(b->scratch = malloc((size_t)fin->dims[0] * (size_t)fin->dims[1] * 3)))
+            goto nomem;
+    }
     for (int l = 0; l < b->lay->nlevels; l++) {
         const struct oct_level *ol = &b->lay->level[l];
         struct level_state *s = &b->lv[l];
@@ -107,6 +123,17 @@ struct bricker *bricker_create(struct store_writer *w, enum bw_type type, int ro
             s->down = malloc(slice_bytes(&b->lay->level[l - 1], b->vsize));
         if (row_mode)
             s->buf = calloc((size_t)ol->count, sizeof *s->buf);
+        if (type == BW_RGBA8) {
+            s->cmin = malloc((size_t)ol->count * 4);
+            s->cmax = calloc((size_t)ol->count, 4);
+            s->lmin = malloc((size_t)ol->count * sizeof *s->lmin);
+            s->lmax = calloc((size_t)ol->count, sizeof *s->lmax);
+            if (!s->cmin || !s->cmax || !s->lmin || !s->lmax)
+                goto nomem;
+            memset(s->cmin, 0xff, (size_t)ol->count * 4);
+            for (int64_t i = 0; i < ol->count; i++)
+                s->lmin[i] = UINT32_MAX;
+        }
         if (!s->pending || !s->crc || !s->vmin || !s->vmax || (l > 0 && !s->down) ||
             (row_mode && !s->buf))
             goto nomem;
@@ -171,12 +198,35 @@ nomem:
 DOWNSAMPLE(uint8_t)
 DOWNSAMPLE(uint16_t)
 
+/* rgba8: each channel averaged alone, with the same rounding and edge rules
+ * as downsample_uint8_t (one channel at a time through a gathered plane). */
+static void downsample_rgba8(const uint8_t *a, const uint8_t *bb, uint8_t *out,
+                             uint8_t *scratch, int64_t fx, int64_t fy, int64_t cx,
+                             int64_t cy, int sx, int sy)
+{
+    size_t fn = (size_t)fx * (size_t)fy, cn = (size_t)cx * (size_t)cy;
+    uint8_t *pa = scratch, *pb = scratch + fn, *po = scratch + 2 * fn;
+    for (int c = 0; c < 4; c++) {
+        for (size_t i = 0; i < fn; i++) {
+            pa[i] = a[4 * i + (size_t)c];
+            if (bb)
+                pb[i] = bb[4 * i + (size_t)c];
+        }
+        downsample_uint8_t(pa, bb ? pb : NULL, po, fx, fy, cx, cy, sx, sy);
+        for (size_t i = 0; i < cn; i++)
+            out[4 * i + (size_t)c] = po[i];
+    }
+}
+
 static void downsample(const struct bricker *b, int l, const void *a, const void *bb,
                        void *out)
 {
     const struct oct_level *fine = &b->lay->level[l], *coarse = &b->lay->level[l - 1];
     int sx = coarse->shift[0] > fine->shift[0], sy = coarse->shift[1] > fine->shift[1];
-    if (b->vsize == 1)
+    if (b->vsize == 4)
+        downsample_rgba8(a, bb, out, b->scratch, fine->dims[0], fine->dims[1],
+                         coarse->dims[0], coarse->dims[1], sx, sy);
+    else if (b->vsize == 1)
         downsample_uint8_t(a, bb, out, fine->dims[0], fine->dims[1], coarse->dims[0],
                            coarse->dims[1], sx, sy);
     else
@@ -208,6 +258,27 @@ static void copy_range(void *dst, const void *src, int64_t n, int vsize, uint16_
     memcpy(dst, src, (size_t)n * (size_t)vsize);
     *lo = (uint16_t)mn;
     *hi = (uint16_t)mx;
+}
+
+/* rgba8: copies n voxels into dst and widens the channel ranges and the
+ * luminance range (x 10000, exact). */
+static void copy_range_rgba(void *dst, const void *src, int64_t n, uint8_t cmin[4],
+                            uint8_t cmax[4], uint32_t *lmin, uint32_t *lmax)
+{
+    const uint8_t *p = src;
+    uint32_t lo = *lmin, hi = *lmax;
+    for (int64_t x = 0; x < n; x++, p += 4) {
+        for (int c = 0; c < 4; c++) {
+            cmin[c] = p[c] < cmin[c] ? p[c] : cmin[c];
+            cmax[c] = p[c] > cmax[c] ? p[c] : cmax[c];
+        }
+        uint32_t y = store_luminance_e4(p);
+        lo = y < lo ? y : lo;
+        hi = y > hi ? y : hi;
+    }
+    memcpy(dst, src, (size_t)n * 4);
+    *lmin = lo;
+    *lmax = hi;
 }
 
 static int level_slice(struct bricker *b, int l, const void *slice);
@@ -242,7 +313,16 @@ static int write_planes(struct bricker *b, int l, int64_t z, const void *slice)
                 for (int64_t y = 0; y < n[1]; y++) {
                     const unsigned char *src = (const unsigned char *)slice +
                         ((size_t)(v0[1] + y) * (size_t)ol->dims[0] + (size_t)v0[0]) * (size_t)b->vsize;
-                    copy_range(dst + (size_t)y * row, src, n[0], b->vsize, &lo, &hi);
+                    if (b->vsize == 4)
+                        copy_range_rgba(dst + (size_t)y * row, src, n[0], s->cmin + 4 * k,
+                                        s->cmax + 4 * k, &s->lmin[k], &s->lmax[k]);
+                    else
+                        copy_range(dst + (size_t)y * row, src, n[0], b->vsize, &lo, &hi);
+                }
+                if (b->vsize == 4) {
+                    /* the luminance's [floor, ceil], in 0..255 */
+                    lo = (uint16_t)(s->lmin[k] / 10000);
+                    hi = (uint16_t)((s->lmax[k] + 9999) / 10000);
                 }
                 s->vmin[k] = lo;
                 s->vmax[k] = hi;
@@ -260,6 +340,8 @@ static int write_planes(struct bricker *b, int l, int64_t z, const void *slice)
                 }
                 if (rc < 0)
                     return rc;
+                if (last && b->vsize == 4)
+                    store_writer_brick_channels(b->w, id, s->cmin + 4 * k, s->cmax + 4 * k);
                 if (last)
                     store_writer_brick_done(b->w, id, s->vmin[k], s->vmax[k], s->crc[k]);
             }

@@ -49,7 +49,7 @@ int vol__nifti_sniff(const unsigned char *hdr, size_t n);
 /* TIFF (tiff.c).  Unlike the formats above its voxels are not plain bytes
  * at an offset, so volume.c reads them through this stream instead of a
  * FILE: vol__tiff_open checks every page's tags (sizes and sample types
- * alike, grey only) and fills *d (format "tiff", dims, spacing, type, host
+ * alike; grey or 8-bit RGB(A)) and fills *d (format "tiff", dims, spacing, type, host
  * byte order, data_path = path); *t, owned by the caller and freed with
  * vol__tiff_close, then yields the voxels, slice after slice, as bytes.
  * Each returns 0, or -BW_E* with one message naming the file, the page and

@@ -3,9 +3,11 @@
  * z = k) or a folder of single-page files (*.tif, *.tiff, sorted naturally,
  * so z2.tif comes before z10.tif; file k is slice z = k).
  *
- * Grey only: 8- and 16-bit unsigned, 16-bit signed and 32-bit float, one
- * sample per pixel, min-is-black; strips or tiles, any compression this
- * libtiff decodes.  Pages flagged as reduced-resolution (SubfileType bit 0:
+ * Grey: 8- and 16-bit unsigned, 16-bit signed and 32-bit float, one
+ * sample per pixel, min-is-black.  Colour: 8-bit RGB (3 samples, rgb8) and
+ * RGBA (4 samples, the fourth an ExtraSample, associated or not, taken as
+ * alpha as it stands: rgba8), interleaved (PlanarConfiguration 1).  Strips
+ * or tiles, any compression this libtiff decodes.  Pages flagged as reduced-resolution (SubfileType bit 0:
  * thumbnails, pyramid levels) are skipped.  Rows are kept in file order (row
  * 0, the top row of a top-left image, is y = 0).
  *
@@ -200,6 +202,8 @@ static const char *type_words(enum bw_type t)
     case BW_U16: return "16-bit unsigned";
     case BW_I16: return "16-bit signed";
     case BW_F32: return "32-bit float";
+    case BW_RGB8: return "8-bit RGB";
+    case BW_RGBA8: return "8-bit RGBA";
     }
     return "?";
 }
@@ -234,16 +238,32 @@ static int read_page(TIFF *tif, const char *where, struct page *pg)
     if (TIFFGetField(tif, TIFFTAG_IMAGEDEPTH, &depth) && depth > 1)
         return bw_error(BW_EFORMAT, "%s: field 'ImageDepth': unsupported value %u "
                         "(one 2D image per page)", where, (unsigned)depth);
-    if (photo == PHOTOMETRIC_RGB || photo == PHOTOMETRIC_YCBCR ||
-        (!have_photo && spp >= 3))
-        return bw_error(BW_EFORMAT, "%s: RGB TIFF not supported yet (store type "
-                        "rgba8 is planned)", where);
+    if (photo == PHOTOMETRIC_YCBCR)
+        return bw_error(BW_EFORMAT, "%s: field 'PhotometricInterpretation': YCbCr "
+                        "(6) is not supported (RGB 2 or grey 1)", where);
+    if (photo == PHOTOMETRIC_RGB || (!have_photo && spp >= 3)) {
+        uint16_t planar = PLANARCONFIG_CONTIG;
+        TIFFGetFieldDefaulted(tif, TIFFTAG_PLANARCONFIG, &planar);
+        if (spp != 3 && spp != 4)
+            return bw_error(BW_EFORMAT, "%s: field 'SamplesPerPixel': unsupported "
+                            "value %u for RGB (3, or 4 with alpha)", where, (unsigned)spp);
+        if (bits != 8 || fmt != SAMPLEFORMAT_UINT)
+            return bw_error(BW_EFORMAT, "%s: fields 'BitsPerSample' %u and "
+                            "'SampleFormat' %u: unsupported for RGB (8-bit unsigned "
+                            "only)", where, (unsigned)bits, (unsigned)fmt);
+        if (planar != PLANARCONFIG_CONTIG)
+            return bw_error(BW_EFORMAT, "%s: field 'PlanarConfiguration': %u "
+                            "(separate planes) is not supported for RGB (1, "
+                            "interleaved)", where, (unsigned)planar);
+        pg->type = spp == 3 ? BW_RGB8 : BW_RGBA8;
+        goto codec;
+    }
     if (photo == PHOTOMETRIC_PALETTE)
         return bw_error(BW_EFORMAT, "%s: field 'PhotometricInterpretation': palette "
-                        "(indexed colour) images are not supported (grey only)", where);
+                        "(indexed colour) images are not supported (grey or RGB only)", where);
     if (spp != 1)
         return bw_error(BW_EFORMAT, "%s: field 'SamplesPerPixel': unsupported value "
-                        "%u (grey images have 1)", where, (unsigned)spp);
+                        "%u (grey images have 1, RGB 3 or 4)", where, (unsigned)spp);
     if (photo != PHOTOMETRIC_MINISBLACK)
         return bw_error(BW_EFORMAT, "%s: field 'PhotometricInterpretation': "
                         "unsupported value %u (%s; grey min-is-black, 1, only)",
@@ -261,6 +281,7 @@ static int read_page(TIFF *tif, const char *where, struct page *pg)
         return bw_error(BW_EFORMAT, "%s: fields 'BitsPerSample' %u and "
                         "'SampleFormat' %u: unsupported (8/16-bit unsigned, 16-bit "
                         "signed, 32-bit float)", where, (unsigned)bits, (unsigned)fmt);
+codec:
     if (!TIFFIsCODECConfigured(comp))
         return bw_error(BW_EFORMAT, "%s: field 'Compression': scheme %u is not "
                         "available in this libtiff", where, (unsigned)comp);

@@ -11,6 +11,7 @@
  *   u8  -> u8   copied;           u16 -> u16  copied (byte-swapped if needed)
  *   i16 -> u16  through a 64 Ki entry table built from the mapping
  *   f32 -> u16  stored = round((v - lo) / (hi - lo) * 65535), clamped
+ *   rgba8 -> rgba8 copied;        rgb8 -> rgba8  alpha 255 added
  *
  * where v is the physical value (NIfTI scl_slope/scl_inter applied) and
  * [lo, hi] is --range or the data's min/max, found by a first pass over the
@@ -590,7 +591,8 @@ static int open_file(struct vol *v, const struct vol_opts *o)
         return rc;
     tsize = bw_type_size(d->type);
     v->total = d->dims[0] * d->dims[1] * d->dims[2] * (int64_t)tsize;
-    v->swap = tsize > 1 && d->big_endian != host_big_endian();
+    v->swap = tsize > 1 && d->type != BW_RGB8 && d->type != BW_RGBA8 &&
+              d->big_endian != host_big_endian();
     v->have_scl = d->have_scl;
     v->slope = d->slope;
     v->inter = d->inter;
@@ -614,6 +616,15 @@ static int open_file(struct vol *v, const struct vol_opts *o)
         v->have_scl = 0; /* stored values stay raw; scl lives in the map */
         break;
     }
+    case BW_RGB8:
+    case BW_RGBA8:
+        /* colour: stored as rgba8, the scalar (luminance or a channel) in
+         * 0..255; a NIfTI scaling would not apply to colour */
+        v->info.stored_type = BW_RGBA8;
+        v->info.map_lo = 0.0;
+        v->info.map_hi = 255.0;
+        v->have_scl = 0;
+        break;
     case BW_I16:
     case BW_F32:
         v->info.stored_type = BW_U16;
@@ -705,7 +716,21 @@ int vol_read_slices(struct vol *v, int64_t n, void *out)
 
     index = v->next_z * nx * ny;
     left = n * nx * ny;
-    if (v->src.type == BW_U8 || v->src.type == BW_U16) {
+    if (v->src.type == BW_RGB8) {
+        /* rgb -> rgba: read into the back three quarters of out, then
+         * spread forward (each voxel moves to a position at or below where
+         * it was read, so nothing is overwritten before it is moved). */
+        unsigned char *o = out, *in = o + (size_t)left;
+        if ((rc = stream_read(v, in, (size_t)left * 3)) < 0)
+            goto fail;
+        for (int64_t i = 0; i < left; i++) {
+            unsigned char r = in[3 * i], g = in[3 * i + 1], b = in[3 * i + 2];
+            o[4 * i] = r;
+            o[4 * i + 1] = g;
+            o[4 * i + 2] = b;
+            o[4 * i + 3] = 255;
+        }
+    } else if (v->src.type == BW_U8 || v->src.type == BW_U16 || v->src.type == BW_RGBA8) {
         /* Stored type = input type: read straight into out. */
         if ((rc = stream_read(v, out, (size_t)left * tsize)) < 0)
             goto fail;

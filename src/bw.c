@@ -17,6 +17,8 @@ size_t bw_type_size(enum bw_type t)
     case BW_U8: return 1;
     case BW_U16: case BW_I16: return 2;
     case BW_F32: return 4;
+    case BW_RGB8: return 3;
+    case BW_RGBA8: return 4;
     }
     return 0;
 }
@@ -28,6 +30,8 @@ const char *bw_type_name(enum bw_type t)
     case BW_U16: return "u16";
     case BW_I16: return "i16";
     case BW_F32: return "f32";
+    case BW_RGB8: return "rgb8";
+    case BW_RGBA8: return "rgba8";
     }
     return "?";
 }

@@ -25,12 +25,14 @@ enum {
     BW_ERANGE = 8,   /* a size or value out of range / overflow */
 };
 
-/* Voxel types as stored (u8, u16) or read (all). */
-enum bw_type { BW_U8 = 1, BW_U16 = 2, BW_I16 = 3, BW_F32 = 4 };
+/* Voxel types as stored (u8, u16, rgba8) or read (all).  rgb8 is 3x8-bit
+ * colour as read (stored as rgba8, alpha 255); rgba8 is 4x8-bit colour,
+ * r, g, b, a in that byte order. */
+enum bw_type { BW_U8 = 1, BW_U16 = 2, BW_I16 = 3, BW_F32 = 4, BW_RGB8 = 5, BW_RGBA8 = 6 };
 
 /* Bytes per voxel of a type; 0 for an unknown type. */
 size_t bw_type_size(enum bw_type t);
-/* "u8", "u16", "i16", "f32"; "?" for an unknown type. */
+/* "u8", "u16", "i16", "f32", "rgb8", "rgba8"; "?" for an unknown type. */
 const char *bw_type_name(enum bw_type t);
 /* Parses "u8|uint8|uchar", "u16|uint16|ushort", "i16|int16|short",
  * "f32|float|float32"; returns 0 and sets *t, or -BW_EARG. */

@@ -2,8 +2,10 @@
  * brickwall-info - describes, verifies and exports a brick store.
  *
  *   brickwall-info STORE                   summary
- *   brickwall-info STORE --verify          every brick's CRC and every shared
- *                                          boundary against its neighbour
+ *   brickwall-info STORE --verify          every brick's CRC, its value (and,
+ *                                          rgba8, channel) ranges against its
+ *                                          voxels, and every shared boundary
+ *                                          against its neighbour
  *   brickwall-info STORE --bricks          the brick table, one line a brick
  *   brickwall-info STORE --export L F.raw  level L as a raw little-endian
  *                                          volume of the stored type
@@ -21,12 +23,16 @@
 static void usage(FILE *f)
 {
     fprintf(f, "usage: brickwall-info STORE [--verify | --bricks | --export LEVEL FILE.raw]\n"
-               "  --verify             check every brick's checksum and shared boundaries;\n"
+               "  --verify             check every brick's checksum, value ranges (rgba8:\n"
+               "                       luminance and each channel) and shared boundaries;\n"
                "                       exit 0 when clean, 1 listing every bad brick\n"
                "  --bricks             list every brick: id level gx gy gz shard offset size\n"
-               "                       crc vmin vmax file (shard -1 = coarse.bwd)\n"
+               "                       crc vmin vmax file (shard -1 = coarse.bwd); rgba8\n"
+               "                       stores add rmin rmax gmin gmax bmin bmax amin amax\n"
+               "                       (vmin vmax: the luminance's floor and ceiling)\n"
                "  --export LEVEL FILE  write level LEVEL (0 = root) as raw little-endian\n"
-               "                       voxels of the stored type, x fastest\n");
+               "                       voxels of the stored type, x fastest (rgba8: 4 bytes\n"
+               "                       r g b a a voxel)\n");
 }
 
 static void summary(const struct store *s)
@@ -39,8 +45,11 @@ static void summary(const struct store *s)
            (long long)m->dims[2]);
     printf("type       %s (input %s)\n", bw_type_name(m->type), bw_type_name(m->input_type));
     printf("spacing    %g %g %g\n", m->spacing[0], m->spacing[1], m->spacing[2]);
-    printf("mapping    stored 0 = %g, stored %d = %g (input units)\n", m->map_lo,
-           m->type == BW_U8 ? 255 : 65535, m->map_hi);
+    if (m->type == BW_RGBA8)
+        printf("mapping    colour: TF over luminance (Rec. 709) or one channel, 0..255\n");
+    else
+        printf("mapping    stored 0 = %g, stored %d = %g (input units)\n", m->map_lo,
+               m->type == BW_U8 ? 255 : 65535, m->map_hi);
     printf("brick      %d\n", m->brick);
     printf("shards     %d (+ replicated levels 0..%d)\n", m->nshards, m->nreplicated - 1);
     printf("levels     %d\n", lay->nlevels);
@@ -68,13 +77,18 @@ static void summary(const struct store *s)
 static int list_bricks(struct store *s)
 {
     const struct oct_layout *lay = store_layout(s);
-    printf("id level gx gy gz shard offset size crc vmin vmax file\n");
+    printf("id level gx gy gz shard offset size crc vmin vmax file%s\n",
+           store_meta(s)->type == BW_RGBA8 ? " rmin rmax gmin gmax bmin bmax amin amax" : "");
     for (int64_t id = 0; id < lay->nbricks; id++) {
         const struct store_brick *b = store_brick(s, id);
         const char *file = store_brick_file(s, id);
-        printf("%lld %d %d %d %d %d %llu %llu 0x%08x %u %u %s\n", (long long)id, b->level,
+        printf("%lld %d %d %d %d %d %llu %llu 0x%08x %u %u %s", (long long)id, b->level,
                b->g[0], b->g[1], b->g[2], b->shard, (unsigned long long)b->offset,
                (unsigned long long)b->size, b->crc, b->vmin, b->vmax, file ? file : "?");
+        if (store_meta(s)->type == BW_RGBA8)
+            for (int c = 0; c < 4; c++)
+                printf(" %u %u", b->cmin[c], b->cmax[c]);
+        putchar('\n');
     }
     return 0;
 }
@@ -85,9 +99,62 @@ static size_t brick_buf_bytes(const struct store *s)
     return b * b * b * bw_type_size(store_meta(s)->type);
 }
 
-static unsigned voxel(const void *p, int vsize, size_t i)
+static uint32_t voxel(const void *p, int vsize, size_t i)
 {
+    if (vsize == 4) {
+        uint32_t v;
+        memcpy(&v, (const unsigned char *)p + 4 * i, 4);
+        return v;
+    }
     return vsize == 1 ? ((const uint8_t *)p)[i] : ((const uint16_t *)p)[i];
+}
+
+/* 0 when brick id's index ranges are those of its payload p; else prints
+ * a BAD line and returns 1. */
+static int check_ranges(const struct store *s, int64_t id, const void *p)
+{
+    const struct store_brick *b = store_brick(s, id);
+    int vsize = (int)bw_type_size(store_meta(s)->type);
+    size_t n = (size_t)b->size / (size_t)vsize;
+    unsigned lo = 65535, hi = 0;
+    uint8_t cmin[4] = {255, 255, 255, 255}, cmax[4] = {0, 0, 0, 0};
+    uint32_t llo = UINT32_MAX, lhi = 0;
+    for (size_t i = 0; i < n; i++) {
+        if (vsize == 4) {
+            const uint8_t *v = (const uint8_t *)p + 4 * i;
+            uint32_t y = store_luminance_e4(v);
+            for (int c = 0; c < 4; c++) {
+                cmin[c] = v[c] < cmin[c] ? v[c] : cmin[c];
+                cmax[c] = v[c] > cmax[c] ? v[c] : cmax[c];
+            }
+            llo = y < llo ? y : llo;
+            lhi = y > lhi ? y : lhi;
+        } else {
+            unsigned v = voxel(p, vsize, i);
+            lo = v < lo ? v : lo;
+            hi = v > hi ? v : hi;
+        }
+    }
+    if (vsize == 4) {
+        lo = llo / 10000;
+        hi = (lhi + 9999) / 10000;
+    }
+    if (lo != b->lmin || hi != b->lmax) {
+        printf("BAD brick %lld (level %d at %d,%d,%d): index range [%u, %u], voxels span "
+               "[%u, %u]\n", (long long)id, b->level, b->g[0], b->g[1], b->g[2], b->lmin,
+               b->lmax, lo, hi);
+        return 1;
+    }
+    if (vsize == 4 && (memcmp(cmin, b->cmin, 4) != 0 || memcmp(cmax, b->cmax, 4) != 0)) {
+        int c = 0;
+        while (cmin[c] == b->cmin[c] && cmax[c] == b->cmax[c])
+            c++;
+        printf("BAD brick %lld (level %d at %d,%d,%d): channel %c: index range [%u, %u], "
+               "voxels span [%u, %u]\n", (long long)id, b->level, b->g[0], b->g[1], b->g[2],
+               "rgba"[c], b->cmin[c], b->cmax[c], cmin[c], cmax[c]);
+        return 1;
+    }
+    return 0;
 }
 
 /* Compares brick a's last plane along axis with brick b's first plane. */
@@ -128,6 +195,8 @@ static int verify(struct store *s)
             printf("BAD brick %lld: %s\n", (long long)id, bw_errmsg());
             badmark[id] = 1;
             bad++;
+        } else if (check_ranges(s, id, a)) {
+            bad++;
         }
     for (int64_t id = 0; id < lay->nbricks; id++) {
         if (badmark[id])
@@ -164,7 +233,7 @@ static int verify(struct store *s)
         printf("%s: %lld problem(s) found\n", store_dir(s), (long long)bad);
         return 1;
     }
-    printf("%s: %lld bricks verified, all checksums and shared boundaries match\n",
+    printf("%s: %lld bricks verified, all checksums, value ranges and shared boundaries match\n",
            store_dir(s), (long long)lay->nbricks);
     return 0;
 }

@@ -16,7 +16,10 @@
  *     level:   i64 dims[3] | i64 nbricks[3] | u64 bricks | u64 payload bytes
  *     brick:   i32 level | i32 g[3] | f32 box_lo[3] | f32 box_hi[3] |
  *              u16 vmin | u16 vmax | i32 shard | u64 offset | u32 size |
- *              u32 crc
+ *              u32 crc | u8 cmin[4] | u8 cmax[4]
+ *              (72 B; version 1: 64 B, without cmin/cmax).  vmin/vmax are
+ *              the value range (rgba8: [floor, ceil] of the luminance);
+ *              cmin/cmax the r, g, b, a ranges (rgba8), zero otherwise.
  *   coarse.bwd, shard-NNNN.bwd   [header 64 B][zeros to 4096][payloads]
  *     header:  0 magic "BWSHARD\0" | 8 u32 version | 12 u32 header size |
  *             16 i32 shard (-1 = replicated) | 20 u32 shards | 24 uuid[16] |
@@ -47,7 +50,8 @@
 #define SHARD_MAGIC "BWSHARD"
 #define INDEX_HEADER 160
 #define LEVEL_ENTRY 64
-#define BRICK_ENTRY 64
+#define BRICK_ENTRY 72
+#define BRICK_ENTRY_V1 64
 #define SHARD_HEADER 64
 #define PAYLOAD_BASE 4096
 #define MAX_SHARDS 65536
@@ -108,6 +112,8 @@ static int read_all(int fd, void *buf, size_t n, uint64_t off, const char *path)
 
 struct store {
     char *dir;
+    uint32_t version;               /* of the files as read */
+    enum store_scalar scalar;       /* what vmin/vmax hold now */
     struct store_meta meta;
     struct oct_layout lay;
     struct store_brick *bricks;
@@ -122,7 +128,12 @@ struct store {
     size_t *shard_len;
 };
 
-static uint32_t stored_max(enum bw_type t) { return t == BW_U8 ? 255u : 65535u; }
+static uint32_t stored_max(enum bw_type t) { return t == BW_U16 ? 65535u : 255u; }
+
+static int stored_type_ok(enum bw_type t)
+{
+    return t == BW_U8 || t == BW_U16 || t == BW_RGBA8;
+}
 
 /* Chooses replicated levels and deals the other bricks to shards along a
  * Morton curve per level, continuing the round robin across levels so the
@@ -245,9 +256,9 @@ static int check_shard_header(const struct store *s, const unsigned char *h,
     if (get32(h + 60) != crc32c(0, h, 60))
         return bw_error(BW_ECHECKSUM, "%s: field 'header crc': mismatch (0x%08x stored, 0x%08x computed)",
                         path, get32(h + 60), crc32c(0, h, 60));
-    if (get32(h + 8) != STORE_VERSION)
-        return bw_error(BW_EFORMAT, "%s: field 'version': %u, expected %d", path,
-                        get32(h + 8), STORE_VERSION);
+    if (get32(h + 8) != s->version)
+        return bw_error(BW_EFORMAT, "%s: field 'version': %u, but index.bwi is version %u",
+                        path, get32(h + 8), s->version);
     if (get32(h + 12) != SHARD_HEADER)
         return bw_error(BW_EFORMAT, "%s: field 'header size': %u, expected %d", path,
                         get32(h + 12), SHARD_HEADER);
@@ -284,13 +295,17 @@ static int parse_index(struct store *s, const unsigned char *buf, size_t len,
     if (get32(buf + 156) != hcrc)
         return bw_error(BW_ECHECKSUM, "%s: field 'header crc': mismatch (0x%08x stored, 0x%08x computed)",
                         path, get32(buf + 156), hcrc);
-    if (get32(buf + 8) != STORE_VERSION)
-        return bw_error(BW_EFORMAT, "%s: field 'version': %u, expected %d", path, get32(buf + 8), STORE_VERSION);
+    s->version = get32(buf + 8);
+    if (s->version < STORE_VERSION_MIN || s->version > STORE_VERSION)
+        return bw_error(BW_EFORMAT, "%s: field 'version': %u, this build reads %d..%d%s", path,
+                        s->version, STORE_VERSION_MIN, STORE_VERSION,
+                        s->version > STORE_VERSION ? " (made by a newer brickwall-prep)" : "");
+    int brick_entry = s->version >= 2 ? BRICK_ENTRY : BRICK_ENTRY_V1;
     if (get32(buf + 12) != INDEX_HEADER || get32(buf + 16) != LEVEL_ENTRY ||
-        get32(buf + 20) != BRICK_ENTRY)
-        return bw_error(BW_EFORMAT, "%s: field 'entry sizes': %u/%u/%u, expected %d/%d/%d",
+        get32(buf + 20) != (uint32_t)brick_entry)
+        return bw_error(BW_EFORMAT, "%s: field 'entry sizes': %u/%u/%u, expected %d/%d/%d for version %u",
                         path, get32(buf + 12), get32(buf + 16), get32(buf + 20),
-                        INDEX_HEADER, LEVEL_ENTRY, BRICK_ENTRY);
+                        INDEX_HEADER, LEVEL_ENTRY, brick_entry, s->version);
     uint64_t file_bytes = get64(buf + 144);
     if (file_bytes != len)
         return bw_error(BW_EFORMAT, "%s: field 'file bytes': header says %llu, file has %zu",
@@ -316,8 +331,9 @@ static int parse_index(struct store *s, const unsigned char *buf, size_t len,
     memcpy(m->uuid, buf + 120, 16);
     uint64_t json_bytes = get64(buf + 136);
 
-    if (m->type != BW_U8 && m->type != BW_U16)
-        return bw_error(BW_EFORMAT, "%s: field 'stored type': %d is not u8 or u16", path, (int)m->type);
+    if (!stored_type_ok(m->type) || (m->type == BW_RGBA8 && s->version < 2))
+        return bw_error(BW_EFORMAT, "%s: field 'stored type': %d is not u8, u16 or rgba8%s", path,
+                        (int)m->type, m->type == BW_RGBA8 ? " (rgba8 needs version 2)" : "");
     if (bw_type_size(m->input_type) == 0)
         return bw_error(BW_EFORMAT, "%s: field 'input type': unknown value %d", path, (int)m->input_type);
     if (!isfinite(m->map_lo) || !isfinite(m->map_hi) || m->map_hi == m->map_lo)
@@ -338,7 +354,7 @@ static int parse_index(struct store *s, const unsigned char *buf, size_t len,
     s->nshards = (int)nshards;
     /* nlevels <= 32 and nbricks <= OCT_MAX_BRICKS (the layout says so), so
      * the tables' size cannot wrap; json_bytes is compared, not added. */
-    uint64_t tables = INDEX_HEADER + (uint64_t)nlevels * LEVEL_ENTRY + nbricks * BRICK_ENTRY;
+    uint64_t tables = INDEX_HEADER + (uint64_t)nlevels * LEVEL_ENTRY + nbricks * (uint64_t)brick_entry;
     if (tables > len || json_bytes != len - tables)
         return bw_error(BW_EFORMAT, "%s: field 'json bytes': tables need %llu bytes and JSON %llu, file has %zu",
                         path, (unsigned long long)tables, (unsigned long long)json_bytes, len);
@@ -358,7 +374,7 @@ static int parse_index(struct store *s, const unsigned char *buf, size_t len,
     if (!s->bricks)
         return bw_error(BW_ENOMEM, "%s: no memory for %llu bricks", path, (unsigned long long)nbricks);
     int vsize = (int)bw_type_size(m->type);
-    for (int64_t id = 0; id < (int64_t)nbricks; id++, p += BRICK_ENTRY) {
+    for (int64_t id = 0; id < (int64_t)nbricks; id++, p += brick_entry) {
         struct store_brick *b = &s->bricks[id];
         int lev;
         int64_t g[3];
@@ -375,6 +391,13 @@ static int parse_index(struct store *s, const unsigned char *buf, size_t len,
         b->offset = get64(p + 48);
         b->size = get32(p + 56);
         b->crc = get32(p + 60);
+        if (s->version >= 2)
+            for (int c = 0; c < 4; c++) {
+                b->cmin[c] = p[64 + c];
+                b->cmax[c] = p[68 + c];
+            }
+        b->lmin = b->vmin;
+        b->lmax = b->vmax;
         if (b->level != lev || b->g[0] != g[0] || b->g[1] != g[1] || b->g[2] != g[2])
             return bw_error(BW_EFORMAT, "%s: brick %lld: field 'position': (%d; %d,%d,%d), expected (%d; %lld,%lld,%lld)",
                             path, (long long)id, b->level, b->g[0], b->g[1], b->g[2], lev,
@@ -390,6 +413,11 @@ static int parse_index(struct store *s, const unsigned char *buf, size_t len,
         if (b->vmin > b->vmax || b->vmax > stored_max(m->type))
             return bw_error(BW_EFORMAT, "%s: brick %lld: field 'range': [%u, %u] is invalid", path,
                             (long long)id, b->vmin, b->vmax);
+        for (int c = 0; c < 4; c++)
+            if (m->type == BW_RGBA8 ? b->cmin[c] > b->cmax[c] : (b->cmin[c] | b->cmax[c]) != 0)
+                return bw_error(BW_EFORMAT, "%s: brick %lld: field 'channel range': %c [%u, %u] is invalid%s",
+                                path, (long long)id, "rgba"[c], b->cmin[c], b->cmax[c],
+                                m->type == BW_RGBA8 ? "" : " (grey store: must be 0)");
         if (b->offset < PAYLOAD_BASE)
             return bw_error(BW_EFORMAT, "%s: brick %lld: field 'offset': %llu is inside the header",
                             path, (long long)id, (unsigned long long)b->offset);
@@ -517,6 +545,59 @@ const struct store_brick *store_brick(const struct store *s, int64_t id)
 {
     return id >= 0 && id < s->lay.nbricks ? &s->bricks[id] : NULL;
 }
+
+int store_scalar_parse(const char *name, enum store_scalar *c)
+{
+    static const char *const names[] = {"luminance", "r", "g", "b", "a"};
+    for (int i = 0; i < 5; i++)
+        if (strcmp(name, names[i]) == 0) {
+            *c = (enum store_scalar)i;
+            return 0;
+        }
+    return -BW_EARG;
+}
+
+const char *store_scalar_name(enum store_scalar c)
+{
+    static const char *const names[] = {"luminance", "r", "g", "b", "a"};
+    return (unsigned)c < 5 ? names[c] : "?";
+}
+
+void store_scalar_weights(enum store_scalar c, float w[4])
+{
+    w[0] = w[1] = w[2] = w[3] = 0.0f;
+    if (c == STORE_LUMINANCE) {
+        w[0] = 0.2126f;
+        w[1] = 0.7152f;
+        w[2] = 0.0722f;
+    } else if ((unsigned)c < 5) {
+        w[c - 1] = 1.0f;
+    }
+}
+
+uint32_t store_luminance_e4(const uint8_t rgba[4])
+{
+    return 2126u * rgba[0] + 7152u * rgba[1] + 722u * rgba[2];
+}
+
+int store_set_scalar(struct store *s, enum store_scalar c)
+{
+    if ((unsigned)c >= 5)
+        return bw_error(BW_EARG, "%s: scalar %d is not luminance, r, g, b or a", s->dir, (int)c);
+    if (s->meta.type != BW_RGBA8 && c != STORE_LUMINANCE)
+        return bw_error(BW_EARG, "--opacity-from %s: %s is a grey store (%s), it has no "
+                        "colour channels (only luminance, its value, applies)",
+                        store_scalar_name(c), s->dir, bw_type_name(s->meta.type));
+    for (int64_t id = 0; id < s->lay.nbricks; id++) {
+        struct store_brick *b = &s->bricks[id];
+        b->vmin = c == STORE_LUMINANCE ? b->lmin : b->cmin[c - 1];
+        b->vmax = c == STORE_LUMINANCE ? b->lmax : b->cmax[c - 1];
+    }
+    s->scalar = c;
+    return 0;
+}
+
+enum store_scalar store_get_scalar(const struct store *s) { return s->scalar; }
 
 double store_to_input(const struct store *s, double v)
 {
@@ -806,8 +887,8 @@ struct store_writer *store_writer_create(const char *dir, const struct store_met
         return NULL;
     }
     w->meta = *meta;
-    if (meta->type != BW_U8 && meta->type != BW_U16) {
-        bw_error(BW_EARG, "%s: stored type %s is not u8 or u16", dir, bw_type_name(meta->type));
+    if (!stored_type_ok(meta->type)) {
+        bw_error(BW_EARG, "%s: stored type %s is not u8, u16 or rgba8", dir, bw_type_name(meta->type));
         goto fail;
     }
     if (meta->nshards < 1 || meta->nshards > MAX_SHARDS) {
@@ -962,6 +1043,13 @@ void store_writer_writeback(struct store_writer *w)
 #endif
 }
 
+void store_writer_brick_channels(struct store_writer *w, int64_t id,
+                                 const uint8_t cmin[4], const uint8_t cmax[4])
+{
+    memcpy(w->bricks[id].cmin, cmin, 4);
+    memcpy(w->bricks[id].cmax, cmax, 4);
+}
+
 void store_writer_brick_done(struct store_writer *w, int64_t id, uint16_t vmin,
                              uint16_t vmax, uint32_t crc)
 {
@@ -1038,6 +1126,8 @@ static int write_index(struct store_writer *w, const char *json)
         put64(p + 48, b->offset);
         put32(p + 56, (uint32_t)b->size);
         put32(p + 60, b->crc);
+        memcpy(p + 64, b->cmin, 4);
+        memcpy(p + 68, b->cmax, 4);
     }
     memcpy(p, json, jn);
     put32(buf + 152, crc32c(0, buf + INDEX_HEADER, len - INDEX_HEADER));

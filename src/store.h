@@ -14,7 +14,18 @@
  * brick entry a CRC32C of its payload.  All integers little-endian.
  *
  * A brick payload is its voxels, x fastest, then y, then z, in the stored
- * type (u8 or u16 little-endian); see octree.h for which voxels.
+ * type (u8, u16 little-endian, or rgba8: four bytes r, g, b, a a voxel); see
+ * octree.h for which voxels.
+ *
+ * Colour (rgba8) stores: the scalar that the TF classifies is computed from
+ * the colour at render time -- luminance, Rec. 709 weights
+ * Y = 0.2126 r + 0.7152 g + 0.0722 b (0..255), or one channel
+ * (store_set_scalar).  Each brick keeps the exact min/max of every channel
+ * and [floor, ceil] of its voxels' luminance, so empty-space skipping works
+ * on whichever scalar is chosen.  The value mapping is the identity 0..255.
+ *
+ * Versions: 2 (this one) has 72-byte brick entries (the channel ranges);
+ * version-1 stores (64-byte entries, grey only) still open read-only.
  *
  * Writing is atomic: everything is written into STORE.tmp.PID/, fsynced, and
  * renamed to STORE only when complete.
@@ -28,7 +39,8 @@
 #include <stdint.h>
 #include <stddef.h>
 
-#define STORE_VERSION 1
+#define STORE_VERSION 2
+#define STORE_VERSION_MIN 1  /* oldest version store_open() reads */
 #define STORE_REPLICATED (-1)     /* shard number of the replicated part */
 #define STORE_REPLICATED_MAX (4u << 20)  /* default budget of coarse.bwd */
 
@@ -36,10 +48,11 @@ struct store_meta {
     int64_t dims[3];
     double spacing[3];
     int brick;
-    enum bw_type type;          /* stored: BW_U8 or BW_U16 */
+    enum bw_type type;          /* stored: BW_U8, BW_U16 or BW_RGBA8 */
     enum bw_type input_type;    /* what the input held */
     /* Value mapping: input = map_lo + stored / stored_max * (map_hi - map_lo),
-     * stored_max = 255 or 65535.  Identity for u8/u16 input: 0..255/65535. */
+     * stored_max = 255 (u8, rgba8) or 65535.  Identity for u8/u16/rgb(a)
+     * input: 0..255/65535. */
     double map_lo, map_hi;
     int nshards;
     int nreplicated;            /* levels 0..nreplicated-1 live in coarse.bwd */
@@ -50,7 +63,11 @@ struct store_brick {
     int32_t level;
     int32_t g[3];
     float box_lo[3], box_hi[3]; /* data box, world units */
-    uint16_t vmin, vmax;        /* exact stored-value range of the payload */
+    uint16_t vmin, vmax;        /* exact stored-value range of the payload; for
+                                   rgba8, of the scalar store_set_scalar() chose
+                                   (luminance: [floor, ceil] of its range) */
+    uint8_t cmin[4], cmax[4];   /* rgba8: exact range of r, g, b, a; grey: 0 */
+    uint16_t lmin, lmax;        /* rgba8: the luminance range as stored */
     int32_t shard;              /* 0..S-1, or STORE_REPLICATED */
     uint64_t offset;            /* byte offset in its file */
     uint64_t size;              /* payload bytes */
@@ -75,6 +92,22 @@ const struct oct_layout *store_layout(const struct store *s);
 const char *store_json(const struct store *s);
 const struct store_brick *store_brick(const struct store *s, int64_t id);
 const char *store_dir(const struct store *s);
+
+/* The scalar a colour store's TF classifies (--opacity-from). */
+enum store_scalar { STORE_LUMINANCE = 0, STORE_R, STORE_G, STORE_B, STORE_A };
+/* Parses "luminance", "r", "g", "b", "a"; 0 or -BW_EARG (no message). */
+int store_scalar_parse(const char *name, enum store_scalar *c);
+const char *store_scalar_name(enum store_scalar c);
+/* The weights w with scalar = w . (r, g, b, a), in stored units (0..255). */
+void store_scalar_weights(enum store_scalar c, float w[4]);
+/* Luminance of one rgba8 voxel times 10000, exactly (integer weights
+ * 2126, 7152, 722). */
+uint32_t store_luminance_e4(const uint8_t rgba[4]);
+/* Makes every brick's vmin/vmax the range of scalar c (rgba8 stores; the
+ * default is luminance).  On a grey store only STORE_LUMINANCE (its value)
+ * is accepted: -BW_EARG naming the store, its type and c otherwise. */
+int store_set_scalar(struct store *s, enum store_scalar c);
+enum store_scalar store_get_scalar(const struct store *s);
 
 /* Maps a stored value to input units. */
 double store_to_input(const struct store *s, double stored);
@@ -139,6 +172,9 @@ int store_writer_put_owned(struct store_writer *w, int64_t id, uint64_t off,
 /* Starts writing back what was written so far (asynchronously, where the
  * system can); the commit's fsync then has less to wait for. */
 void store_writer_writeback(struct store_writer *w);
+/* Records an rgba8 brick's channel ranges (before its brick_done). */
+void store_writer_brick_channels(struct store_writer *w, int64_t id,
+                                 const uint8_t cmin[4], const uint8_t cmax[4]);
 /* Records brick id's value range and payload CRC. */
 void store_writer_brick_done(struct store_writer *w, int64_t id, uint16_t vmin,
                              uint16_t vmax, uint32_t crc);

@@ -1,7 +1,8 @@
 /*
  * test_tiff.c - the TIFF reader (preprocess/tiff.c through vol_open): a
  * folder of slices named z1..z12 (natural order), multi-page files, 8- and
- * 16-bit unsigned, 16-bit signed and 32-bit float grey, strips and tiles,
+ * 16-bit unsigned, 16-bit signed and 32-bit float grey, 8-bit RGB and RGBA
+ * (stored rgba8, alpha 255 for RGB), strips and tiles,
  * no compression, LZW and Deflate, reduced-resolution pages skipped, spacing
  * from ImageJ's description and from the resolution tags, and a table of bad
  * inputs that must each be refused with one message naming the file, page
@@ -10,8 +11,8 @@
  * Files are written with libtiff into a scratch directory, except the
  * truncated ones, which are written byte by byte here (directories first, so
  * that cutting the file cuts only pixels).  Every voxel read back is compared
- * with the value written (u8/u16 exactly; i16/f32 through the documented
- * mapping to u16).
+ * with the value written (u8/u16/RGB(A) exactly; i16/f32 through the
+ * documented mapping to u16).
  */
 #define _XOPEN_SOURCE 700
 #include <stdarg.h>
@@ -42,17 +43,33 @@ static double value(enum bw_type t, uint32_t x, uint32_t y, int64_t z)
     case BW_U16: return (double)((x * 40503u + y * 977u + k * 12345u + 17u) & 0xffffu);
     case BW_I16: return -1000.0 + (double)((x * 37u + y * 11u + k * 101u) % 3001u);
     case BW_F32: return (double)(float)(x * 0.37 - y * 1.1 + (double)k * 3.5);
+    case BW_RGB8: case BW_RGBA8: break; /* chan() */
     }
     return 0.0;
 }
 
-static void put(enum bw_type t, void *buf, size_t i, double v)
+/* Channel c (0..3: r, g, b, a) written at (x, y) of colour slice z. */
+static uint8_t chan(uint32_t x, uint32_t y, int64_t z, int c)
 {
+    static const uint32_t m[4][3] = {{7, 13, 31}, {29, 3, 17}, {5, 41, 11}, {3, 5, 97}};
+    uint32_t k = (uint32_t)z;
+    return (uint8_t)((x * m[c][0] + y * m[c][1] + k * m[c][2] + 61u * (uint32_t)c + 3u) & 0xffu);
+}
+
+static void put(enum bw_type t, void *buf, size_t i, uint32_t x, uint32_t y, int64_t z)
+{
+    double v = value(t, x, y, z);
     switch (t) {
     case BW_U8: ((uint8_t *)buf)[i] = (uint8_t)v; break;
     case BW_U16: ((uint16_t *)buf)[i] = (uint16_t)v; break;
     case BW_I16: ((int16_t *)buf)[i] = (int16_t)v; break;
     case BW_F32: ((float *)buf)[i] = (float)v; break;
+    case BW_RGB8: case BW_RGBA8: {
+        int n = t == BW_RGB8 ? 3 : 4;
+        for (int c = 0; c < n; c++)
+            ((uint8_t *)buf)[(size_t)n * i + (size_t)c] = chan(x, y, z, c);
+        break;
+    }
     }
 }
 
@@ -71,15 +88,22 @@ struct spec {
 
 static void set_fields(TIFF *tif, const struct spec *s, int first)
 {
-    uint16_t bits = (uint16_t)(8 * bw_type_size(s->type));
+    int colour = s->type == BW_RGB8 || s->type == BW_RGBA8;
+    uint16_t spp = (uint16_t)(colour ? bw_type_size(s->type) : 1);
+    uint16_t bits = (uint16_t)(8 * bw_type_size(s->type) / spp);
     uint16_t fmt = s->type == BW_F32 ? SAMPLEFORMAT_IEEEFP
                    : s->type == BW_I16 ? SAMPLEFORMAT_INT : SAMPLEFORMAT_UINT;
     assert_true(TIFFSetField(tif, TIFFTAG_IMAGEWIDTH, s->w));
     assert_true(TIFFSetField(tif, TIFFTAG_IMAGELENGTH, s->h));
     assert_true(TIFFSetField(tif, TIFFTAG_BITSPERSAMPLE, bits));
-    assert_true(TIFFSetField(tif, TIFFTAG_SAMPLESPERPIXEL, 1));
+    assert_true(TIFFSetField(tif, TIFFTAG_SAMPLESPERPIXEL, spp));
     assert_true(TIFFSetField(tif, TIFFTAG_SAMPLEFORMAT, fmt));
-    assert_true(TIFFSetField(tif, TIFFTAG_PHOTOMETRIC, PHOTOMETRIC_MINISBLACK));
+    assert_true(TIFFSetField(tif, TIFFTAG_PHOTOMETRIC, colour ? PHOTOMETRIC_RGB
+                                                              : PHOTOMETRIC_MINISBLACK));
+    if (spp == 4) {
+        uint16_t extra = EXTRASAMPLE_ASSOCALPHA;
+        assert_true(TIFFSetField(tif, TIFFTAG_EXTRASAMPLES, 1, &extra));
+    }
     assert_true(TIFFSetField(tif, TIFFTAG_PLANARCONFIG, PLANARCONFIG_CONTIG));
     assert_true(TIFFSetField(tif, TIFFTAG_COMPRESSION, s->comp));
     if (s->comp != COMPRESSION_NONE)
@@ -112,8 +136,7 @@ static void write_slice(TIFF *tif, const struct spec *s, int64_t z)
                 memset(t, 0, (size_t)s->tile * s->tile * ts);
                 for (uint32_t y = y0; y < s->h && y < y0 + s->tile; y++)
                     for (uint32_t x = x0; x < s->w && x < x0 + s->tile; x++)
-                        put(s->type, t, (size_t)(y - y0) * s->tile + (x - x0),
-                            value(s->type, x, y, z));
+                        put(s->type, t, (size_t)(y - y0) * s->tile + (x - x0), x, y, z);
                 assert_true(TIFFWriteTile(tif, t, x0, y0, 0, 0) > 0);
             }
         free(t);
@@ -123,7 +146,7 @@ static void write_slice(TIFF *tif, const struct spec *s, int64_t z)
     assert_non_null(row);
     for (uint32_t y = 0; y < s->h; y++) {
         for (uint32_t x = 0; x < s->w; x++)
-            put(s->type, row, x, value(s->type, x, y, z));
+            put(s->type, row, x, x, y, z);
         assert_int_equal(TIFFWriteScanline(tif, row, y, 0), 1);
     }
     free(row);
@@ -252,6 +275,16 @@ static void check_voxels(const void *got, const struct spec *s, int64_t nz,
                 size_t i = ((size_t)z * s->h + y) * s->w + x;
                 double v = value(s->type, x, y, z);
                 unsigned want, have;
+                if (s->type == BW_RGB8 || s->type == BW_RGBA8) {
+                    const uint8_t *g = (const uint8_t *)got + 4 * i;
+                    for (int c = 0; c < 4; c++) {
+                        want = c == 3 && s->type == BW_RGB8 ? 255u : chan(x, y, z, c);
+                        if (g[c] != want)
+                            fail_msg("voxel (%u, %u, %lld) channel %c: %u, expected %u",
+                                     x, y, (long long)z, "rgba"[c], g[c], want);
+                    }
+                    continue;
+                }
                 if (s->type == BW_U8) {
                     want = (unsigned)v;
                     have = ((const uint8_t *)got)[i];
@@ -295,7 +328,11 @@ static void read_and_check(const struct vol_opts *o, const struct spec *s, int64
         check_dims(&info, s->w, s->h, nz);
         assert_string_equal(info.format, format);
         assert_int_equal(info.input_type, s->type);
-        assert_int_equal(info.stored_type, s->type == BW_U8 ? BW_U8 : BW_U16);
+        assert_int_equal(info.stored_type, s->type == BW_U8 ? BW_U8
+                                           : s->type == BW_RGB8 || s->type == BW_RGBA8 ? BW_RGBA8
+                                           : BW_U16);
+        if (info.stored_type == BW_RGBA8)
+            assert_true(info.map_lo == 0.0 && info.map_hi == 255.0);
         check_voxels(got, s, nz, o->have_range ? o->range[0] : 0,
                      o->have_range ? o->range[1] : 0);
         free(got);
@@ -421,6 +458,35 @@ static void test_i16_f32(void **state)
     of.range[0] = -5;
     of.range[1] = 5;
     read_and_check(&of, &sf, 4, "tiff");
+}
+
+/* 8-bit RGB and RGBA, voxel for voxel into rgba8: RGB strips in a folder
+ * and a multi-page file, RGBA tiled with LZW (edges not multiples of the
+ * tile) and Deflate strips, with a thumbnail page skipped. */
+static void test_rgb(void **state)
+{
+    struct spec rgb = {29, 11, BW_RGB8, COMPRESSION_NONE, 0, 4, NULL, 0, 0, 0};
+    struct spec rgbz = {17, 23, BW_RGB8, COMPRESSION_ADOBE_DEFLATE, 16, 0, NULL, 0, 0, 0};
+    struct spec rgba = {37, 21, BW_RGBA8, COMPRESSION_LZW, 16, 0, NULL, 0, 0, 0};
+    struct spec rgbaz = {19, 14, BW_RGBA8, COMPRESSION_ADOBE_DEFLATE, 0, 5, NULL, 0, 0, 0};
+    (void)state;
+    const char *f = new_folder("rgb");
+    write_folder(f, &rgb, 12);
+    struct vol_opts o = {.path = f};
+    read_and_check(&o, &rgb, 12, "tiff");
+    o.path = spath("rgb.tif");
+    write_tiff(o.path, &rgb, 0, 6, 1);
+    read_and_check(&o, &rgb, 6, "tiff");
+    o.path = spath("rgb_tiled.tif");
+    write_tiff(o.path, &rgbz, 0, 5, 0);
+    read_and_check(&o, &rgbz, 5, "tiff");
+    o.path = spath("rgba_lzw.tif");
+    write_tiff(o.path, &rgba, 0, 7, 1);
+    read_and_check(&o, &rgba, 7, "tiff");
+    f = new_folder("rgba");
+    write_folder(f, &rgbaz, 7);
+    o.path = f;
+    read_and_check(&o, &rgbaz, 7, "tiff");
 }
 
 static void spacing_of(const char *path, const struct spec *s, int64_t nz,
@@ -617,7 +683,8 @@ static void write_odd(const char *path, uint16_t photo, uint16_t spp, uint16_t b
 enum bad {
     B_MIXED_WIDTH, B_MIXED_LENGTH, B_MIXED_TYPE, B_TRUNCATED_PAGE,
     B_TRUNCATED_FOLDER, B_SHORT_DEFLATE, B_GARBAGE, B_GARBAGE_IN_FOLDER,
-    B_MISSING, B_EMPTY_FOLDER, B_NO_TIFF, B_RGB, B_RGBA, B_PALETTE,
+    B_MISSING, B_EMPTY_FOLDER, B_NO_TIFF, B_RGB16, B_RGB_PLANAR, B_RGB2,
+    B_MIXED_RGB_RGBA, B_MIXED_RGB_GREY, B_MIXED_RGB_WIDTH, B_YCBCR, B_PALETTE,
     B_MINISWHITE, B_U32, B_I8, B_TWO_PAGES_IN_FOLDER, B_HYPERSTACK,
     B_IMAGES, B_BAD_SPACING, B_ONLY_THUMB,
 };
@@ -651,10 +718,23 @@ static const struct {
     {B_EMPTY_FOLDER, "empty", AT_OPEN, {"empty: empty folder", NULL}},
     {B_NO_TIFF, "notiff", AT_OPEN, {"notiff: folder has no .tif/.tiff files (2 other "
                                     "entries, e.g. '", NULL}},
-    {B_RGB, "rgb.tif", AT_OPEN, {"rgb.tif: page 0: RGB TIFF not supported yet (store "
-                                 "type rgba8 is planned)", NULL}},
-    {B_RGBA, "rgba", AT_OPEN, {"rgba/z1.tif: RGB TIFF not supported yet (store type "
-                               "rgba8 is planned)", NULL}},
+    {B_RGB16, "rgb16.tif", AT_OPEN, {"rgb16.tif: page 0: fields 'BitsPerSample' 16 and "
+                                     "'SampleFormat' 1: unsupported for RGB (8-bit "
+                                     "unsigned only)", NULL}},
+    {B_RGB_PLANAR, "planar", AT_OPEN, {"planar/z1.tif: field 'PlanarConfiguration': 2 "
+                                       "(separate planes) is not supported", NULL}},
+    {B_RGB2, "rgb2.tif", AT_OPEN, {"rgb2.tif: page 0: field 'SamplesPerPixel': "
+                                   "unsupported value 2 for RGB", NULL}},
+    {B_MIXED_RGB_RGBA, "mrgb", AT_OPEN, {"mrgb/z2.tif: fields 'BitsPerSample'/'SampleFormat': "
+                                         "8-bit RGBA, but the first slice (",
+                                         "mrgb/z1.tif) is 8-bit RGB", NULL}},
+    {B_MIXED_RGB_GREY, "mrgbg.tif", AT_OPEN, {"mrgbg.tif: page 3: fields 'BitsPerSample'/"
+                                              "'SampleFormat': 8-bit unsigned, but the "
+                                              "first slice (page 0) is 8-bit RGBA", NULL}},
+    {B_MIXED_RGB_WIDTH, "mrgbw", AT_OPEN, {"mrgbw/z3.tif: field 'ImageWidth': 12, but the "
+                                           "first slice (", "mrgbw/z1.tif) is 13 wide", NULL}},
+    {B_YCBCR, "ycbcr.tif", AT_OPEN, {"ycbcr.tif: page 0: field 'PhotometricInterpretation': "
+                                     "YCbCr (6) is not supported", NULL}},
     {B_PALETTE, "pal.tif", AT_OPEN, {"pal.tif: page 0: field "
                                      "'PhotometricInterpretation': palette", NULL}},
     {B_MINISWHITE, "white.tif", AT_OPEN, {"white.tif: page 0: field "
@@ -748,13 +828,61 @@ static const char *make_bad(size_t i)
         snprintf(r, sizeof r, "%s/b.raw", bad[i].name);
         scratch_write(r, "raw");
         break;
-    case B_RGB:
-        write_odd(p, PHOTOMETRIC_RGB, 3, 8, SAMPLEFORMAT_UINT);
+    case B_RGB16:
+        write_odd(p, PHOTOMETRIC_RGB, 3, 16, SAMPLEFORMAT_UINT);
         break;
-    case B_RGBA:
+    case B_RGB_PLANAR: {
         new_folder(bad[i].name);
         snprintf(q, sizeof q, "%s/z1.tif", p);
-        write_odd(q, PHOTOMETRIC_RGB, 4, 8, SAMPLEFORMAT_UINT);
+        TIFF *tif = TIFFOpen(q, "w");
+        unsigned char row[8] = {0};
+        assert_non_null(tif);
+        TIFFSetField(tif, TIFFTAG_IMAGEWIDTH, 8);
+        TIFFSetField(tif, TIFFTAG_IMAGELENGTH, 2);
+        TIFFSetField(tif, TIFFTAG_BITSPERSAMPLE, 8);
+        TIFFSetField(tif, TIFFTAG_SAMPLESPERPIXEL, 3);
+        TIFFSetField(tif, TIFFTAG_PHOTOMETRIC, PHOTOMETRIC_RGB);
+        TIFFSetField(tif, TIFFTAG_PLANARCONFIG, PLANARCONFIG_SEPARATE);
+        TIFFSetField(tif, TIFFTAG_ROWSPERSTRIP, 2);
+        for (uint16_t c = 0; c < 3; c++)
+            for (uint32_t y = 0; y < 2; y++)
+                assert_int_equal(TIFFWriteScanline(tif, row, y, c), 1);
+        assert_true(TIFFWriteDirectory(tif));
+        TIFFClose(tif);
+        break;
+    }
+    case B_RGB2:
+        write_odd(p, PHOTOMETRIC_RGB, 2, 8, SAMPLEFORMAT_UINT);
+        break;
+    case B_MIXED_RGB_RGBA:
+        s.type = BW_RGB8;
+        write_folder(new_folder(bad[i].name), &s, 3);
+        snprintf(q, sizeof q, "%s/z2.tif", p);
+        s.type = BW_RGBA8;
+        write_tiff(q, &s, 1, 1, 0);
+        break;
+    case B_MIXED_RGB_GREY: {
+        TIFF *tif = TIFFOpen(p, "w");
+        assert_non_null(tif);
+        for (int k = 0; k < 5; k++) {
+            s.type = k == 3 ? BW_U8 : BW_RGBA8;
+            set_fields(tif, &s, k == 0);
+            write_slice(tif, &s, k);
+            assert_true(TIFFWriteDirectory(tif));
+        }
+        TIFFClose(tif);
+        break;
+    }
+    case B_MIXED_RGB_WIDTH:
+        s.type = BW_RGB8;
+        s.comp = COMPRESSION_LZW;
+        write_folder(new_folder(bad[i].name), &s, 4);
+        snprintf(q, sizeof q, "%s/z3.tif", p);
+        s.w = 12;
+        write_tiff(q, &s, 2, 1, 0);
+        break;
+    case B_YCBCR:
+        write_odd(p, PHOTOMETRIC_YCBCR, 3, 8, SAMPLEFORMAT_UINT);
         break;
     case B_PALETTE:
         write_odd(p, PHOTOMETRIC_PALETTE, 1, 8, SAMPLEFORMAT_UINT);
@@ -869,6 +997,7 @@ int main(void)
         cmocka_unit_test(test_u16_tiled_lzw),
         cmocka_unit_test(test_deflate),
         cmocka_unit_test(test_i16_f32),
+        cmocka_unit_test(test_rgb),
         cmocka_unit_test(test_spacing),
         cmocka_unit_test(test_bad_input),
         cmocka_unit_test(test_raw_options),

@@ -3,8 +3,8 @@
 #
 # The TIFFs are written by tests/lib/mktiff.py (standard-library Python, no
 # libtiff, so the reader is checked against an independent writer): folders
-# of z1..zN.tif and multi-page files, 8- and 16-bit, both byte orders, plain
-# and Deflate strips.  Every store's finest level, exported with
+# of z1..zN.tif and multi-page files, 8- and 16-bit grey, 8-bit RGB and RGBA
+# (stored as rgba8), both byte orders, plain and Deflate strips.  Every store's finest level, exported with
 # `brickwall-info --export`, must equal the voxels written byte for byte;
 # spacing from ImageJ's description and --spacing must reach the store; bad
 # stacks must fail with one line on stderr and leave no store behind.
@@ -117,6 +117,32 @@ roundtrip multipage_u16_deflate_big "$T/m16.raw" "31 x 17 x 9" "0.5 0.5 2.5" "$T
 $MKTIFF stack "$T/f16/" 70 66 67 u16 3 deflate little 1 "$T/f16.raw"
 roundtrip folder_u16_deflate "$T/f16.raw" "70 x 66 x 67" "1 1 1" "$T/f16" --brick 32
 
+# RGB: a folder of Deflate slices (stored rgba8, alpha 255) and a multi-page
+# RGBA file, bigger than one brick along x and z.
+$MKTIFF stack "$T/rgb/" 37 21 19 rgb8 8 deflate little 5 "$T/rgb.raw"
+roundtrip folder_rgb8_deflate "$T/rgb.raw" "37 x 21 x 19" "1 1 1" "$T/rgb" --brick 16
+rt_got=$(info_field "$T/rt.store" type)
+[ "$rt_got" = "rgba8 (input rgb8)" ] && pass rgb8_type || fail rgb8_type "type '$rt_got'"
+# Coarser levels average each channel: levels 1 and 0 (of 0..2) against the
+# 2x2x2 means computed here from the voxels written.
+$MKTIFF coarsen "$T/rgb.raw" 37 21 19 "$T/rgb_l1.raw"
+$MKTIFF coarsen "$T/rgb_l1.raw" 19 11 10 "$T/rgb_l0.raw"
+for l in 1 0; do
+  if "$INFO" "$T/rt.store" --export $l "$T/rt_l$l.exp" > /dev/null 2>&1 &&
+     cmp -s "$T/rgb_l$l.raw" "$T/rt_l$l.exp"; then
+    pass rgb8_level_${l}_channel_means
+  else
+    fail rgb8_level_${l}_channel_means "level $l differs from the per-channel 2x2x2 means: $(cmp "$T/rgb_l$l.raw" "$T/rt_l$l.exp" 2>&1 | head -n 1)"
+  fi
+done
+if "$INFO" "$T/rt.store" --verify > "$T/verify.out" 2>&1; then
+  pass rgb8_verify
+else
+  fail rgb8_verify "$(head -n 1 "$T/verify.out")"
+fi
+$MKTIFF stack "$T/rgba.tif" 20 17 23 rgba8 9 none big 4 "$T/rgba.raw"
+roundtrip multipage_rgba8 "$T/rgba.raw" "20 x 17 x 23" "1 1 1" "$T/rgba.tif" --brick 8 --shards 3
+
 # ---- bad stacks ------------------------------------------------------------
 
 $MKTIFF stack "$T/mixed/" 20 10 4 u8 4 none little 10 "$T/x.raw"
@@ -132,10 +158,15 @@ $MKTIFF stack "$T/cutf/" 33 20 5 u16 7 deflate little 20 "$T/x.raw"
 $MKTIFF cut "$T/cutf/z5.tif" 100
 bad truncated_deflate_slice "cutf/z5.tif: strip 0 of 1: truncated or corrupt" "$T/cutf"
 
-$MKTIFF page "$T/rgb.tif" 8 4 8 3
-bad rgb "rgb.tif: page 0: RGB TIFF not supported yet (store type rgba8 is planned)" "$T/rgb.tif"
-$MKTIFF page "$T/rgba.tif" 8 4 8 4
-bad rgba "rgba.tif: page 0: RGB TIFF not supported yet" "$T/rgba.tif"
+$MKTIFF page "$T/rgb16.tif" 8 4 16 3
+bad rgb16 "rgb16.tif: page 0: fields 'BitsPerSample' 16 and 'SampleFormat' 1: unsupported for RGB (8-bit unsigned only)" "$T/rgb16.tif"
+$MKTIFF stack "$T/rgbmix/" 20 10 4 rgb8 4 none little 10 "$T/x.raw"
+$MKTIFF page "$T/rgbmix/z3.tif" 20 10 8 4
+bad rgb_then_rgba "rgbmix/z3.tif: fields 'BitsPerSample'/'SampleFormat': 8-bit RGBA, but the first slice (;rgbmix/z1.tif) is 8-bit RGB" "$T/rgbmix"
+$MKTIFF page "$T/rgbmix/z3.tif" 20 10 8 1
+bad rgb_then_grey "rgbmix/z3.tif: fields 'BitsPerSample'/'SampleFormat': 8-bit unsigned, but the first slice (;rgbmix/z1.tif) is 8-bit RGB" "$T/rgbmix"
+$MKTIFF page "$T/rgbmix/z3.tif" 21 10 8 3
+bad rgb_sizes "rgbmix/z3.tif: field 'ImageWidth': 21, but the first slice (;rgbmix/z1.tif) is 20 wide" "$T/rgbmix"
 
 echo "this is no TIFF" > "$T/junk.tif"
 bad unreadable "junk.tif: not a readable TIFF file: Not a TIFF" "$T/junk.tif"

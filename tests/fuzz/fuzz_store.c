@@ -28,7 +28,7 @@
 #define NSEG 6                  /* index, coarse, 4 shards */
 #define INDEX_HEADER 160
 #define LEVEL_ENTRY 64
-#define BRICK_ENTRY 64
+#define BRICK_ENTRY 72           /* version 2; 64 in version 1 */
 #define SHARD_HEADER 64
 #define PAYLOAD_BASE 4096
 #define MAX_BRICKS_READ 4096
@@ -101,11 +101,11 @@ static void fix_index(struct file *ix, const struct file *files, int flags)
         return;
     if (!(flags & 16)) {
         uint64_t nlevels = get32(b + 24), nbricks = get64(b + 32);
-        size_t room = ix->n - INDEX_HEADER;
+        size_t room = ix->n - INDEX_HEADER, entry = get32(b + 8) == 1 ? 64 : BRICK_ENTRY;
         if (nlevels <= room / LEVEL_ENTRY) {
             size_t at = INDEX_HEADER + (size_t)nlevels * LEVEL_ENTRY;
-            for (uint64_t i = 0; i < nbricks && ix->n - at >= BRICK_ENTRY;
-                 i++, at += BRICK_ENTRY) {
+            for (uint64_t i = 0; i < nbricks && ix->n - at >= entry;
+                 i++, at += entry) {
                 unsigned char *e = b + at;
                 int32_t shard = (int32_t)get32(e + 44);
                 uint64_t off = get64(e + 48), sz = get32(e + 56);

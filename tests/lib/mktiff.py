@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""mktiff.py - writes grey TIFF stacks for tests/tiff_cli.sh, byte by byte.
+"""mktiff.py - writes grey and RGB(A) TIFF stacks for tests/tiff_cli.sh, byte by byte.
 
 Standard library only, and no libtiff: the reader is checked against an
 independent writer.  Classic TIFF, one or more strips per page; the
@@ -7,7 +7,8 @@ directories come first and the pixels last, so that cutting the end of a
 file truncates the last page's pixels.
 
   mktiff.py stack OUT X Y Z TYPE SEED COMP ENDIAN ROWS RAWOUT [DESC [RES]]
-      TYPE u8|u16, COMP none|deflate, ENDIAN little|big, ROWS rows per strip.
+      TYPE u8|u16|rgb8|rgba8 (8-bit RGB, RGBA: interleaved samples; the
+      store holds rgba8, so RAWOUT of rgb8 has alpha 255), COMP none|deflate, ENDIAN little|big, ROWS rows per strip.
       OUT ending in "/" is a folder of z1.tif .. zZ.tif (plus a notes.txt that
       is not a slice); otherwise one multi-page file.  RAWOUT gets the voxels
       as brickwall-info --export writes them (little-endian, x fastest).
@@ -16,6 +17,10 @@ file truncates the last page's pixels.
   mktiff.py page OUT X Y BITS SAMPLES   one uncompressed page of X x Y with
       SAMPLES samples of BITS bits (3 or 4 samples: RGB(A))
   mktiff.py cut FILE NBYTES             cuts the last NBYTES off FILE
+  mktiff.py coarsen IN X Y Z OUT        IN, an rgba8 volume X x Y x Z (x
+      fastest), averaged 2x2x2 per channel as the store's next coarser level
+      is (each axis longer than 1 halved, rounding up; a far-edge voxel with
+      no partner averaged with what there is; mean rounded half up), to OUT
 
 Exit status 0 on success.
 """
@@ -99,21 +104,26 @@ def write_file(path, e, pages):
 
 
 def stack(out, x, y, z, typ, seed, comp, endian, rows, rawout, desc=None, res=0):
-    tsize = 1 if typ == "u8" else 2
+    samples = {"u8": 1, "u16": 1, "rgb8": 3, "rgba8": 4}[typ]
+    bits = 16 if typ == "u16" else 8
+    tsize = samples * bits // 8
     e = "<" if endian == "little" else ">"
     data = voxels(x * y * z * tsize, seed)
     with open(rawout, "wb") as f:
-        f.write(data)  # as stored: little-endian
+        if samples == 3:  # as stored: rgba8, alpha 255
+            f.write(b"".join(data[i:i + 3] + b"\xff" for i in range(0, len(data), 3)))
+        else:
+            f.write(data)  # as stored: little-endian
     rowb = x * tsize
 
     def page(k, first):
         sl = data[k * x * y * tsize:(k + 1) * x * y * tsize]
-        if tsize == 2 and e == ">":
+        if bits == 16 and e == ">":
             sl = b"".join(sl[i + 1:i + 2] + sl[i:i + 1] for i in range(0, len(sl), 2))
         strips = [sl[r * rowb:(r + rows) * rowb] for r in range(0, y, rows)]
         if comp == "deflate":
             strips = [zlib.compress(s) for s in strips]
-        return dict(w=x, h=y, bits=8 * tsize, samples=1, strips=strips, comp=comp,
+        return dict(w=x, h=y, bits=bits, samples=samples, strips=strips, comp=comp,
                     desc=desc if first else None, res=res)
 
     if out.endswith("/"):
@@ -124,6 +134,32 @@ def stack(out, x, y, z, typ, seed, comp, endian, rows, rawout, desc=None, res=0)
             write_file(os.path.join(out, "z%d.tif" % (k + 1)), e, [page(k, k == 0)])
     else:
         write_file(out, e, [page(k, k == 0) for k in range(z)])
+
+
+def coarsen(src, x, y, z, out):
+    with open(src, "rb") as f:
+        v = f.read()
+    assert len(v) == 4 * x * y * z, "coarsen: %s is not %dx%dx%d rgba8" % (src, x, y, z)
+    dims = (x, y, z)
+    half = [d > 1 for d in dims]
+    cd = [(d + 1) // 2 if h else d for d, h in zip(dims, half)]
+    res = bytearray()
+    for k in range(cd[2]):
+        for j in range(cd[1]):
+            for i in range(cd[0]):
+                vox = []
+                for dz in ((0, 1) if half[2] else (0,)):
+                    for dy in ((0, 1) if half[1] else (0,)):
+                        for dx in ((0, 1) if half[0] else (0,)):
+                            p = (i * 2 + dx if half[0] else i, j * 2 + dy if half[1] else j,
+                                 k * 2 + dz if half[2] else k)
+                            if p[0] < x and p[1] < y and p[2] < z:
+                                vox.append(4 * ((p[2] * y + p[1]) * x + p[0]))
+                for c in range(4):
+                    t = sum(v[o + c] for o in vox)
+                    res.append((t + len(vox) // 2) // len(vox))
+    with open(out, "wb") as f:
+        f.write(res)
 
 
 def main(a):
@@ -137,6 +173,8 @@ def main(a):
         strip = voxels(x * y * samples * bits // 8, 1)
         write_file(a[1], "<", [dict(w=x, h=y, bits=bits, samples=samples,
                                     strips=[strip], comp="none", desc=None, res=0)])
+    elif a[0] == "coarsen":
+        coarsen(a[1], int(a[2]), int(a[3]), int(a[4]), a[5])
     elif a[0] == "cut":
         os.truncate(a[1], os.path.getsize(a[1]) - int(a[2]))
     else:

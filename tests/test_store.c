@@ -1,7 +1,8 @@
 /*
  * test_store.c - the brick store and the bricker, without any reader:
  * volumes are made in memory, bricked, committed, reopened and compared
- * voxel for voxel; checksums must catch every single flipped bit.
+ * voxel for voxel (u8, u16, rgba8 channel by channel); checksums must catch
+ * every single flipped bit; version-1 stores still open.
  */
 #define _GNU_SOURCE
 #include <setjmp.h>
@@ -49,7 +50,11 @@ static void *make_volume(const int64_t d[3], int vsize, uint32_t seed)
     for (size_t i = 0; i < n; i++) {
         uint32_t r = lcg(&seed) >> 16;
         uint32_t val = (uint32_t)((i * 37) % 1000) * 50 + (r & 0x3ff);
-        if (vsize == 1)
+        if (vsize == 4)
+            for (int c = 0; c < 4; c++)  /* channels of unlike structure */
+                ((uint8_t *)v)[4 * i + (size_t)c] =
+                    (uint8_t)((val >> (4 + c)) + (uint32_t)c * 77u + (r >> (2 * c) & 7));
+        else if (vsize == 1)
             ((uint8_t *)v)[i] = (uint8_t)(val >> 8);
         else
             ((uint16_t *)v)[i] = (uint16_t)val;
@@ -68,9 +73,9 @@ static struct store *build(const char *name, const int64_t d[3], int vsize, int 
     memcpy(m.dims, d, sizeof m.dims);
     m.spacing[0] = 1.0; m.spacing[1] = 0.5; m.spacing[2] = 2.0;
     m.brick = brick;
-    m.type = vsize == 1 ? BW_U8 : BW_U16;
+    m.type = vsize == 1 ? BW_U8 : vsize == 4 ? BW_RGBA8 : BW_U16;
     m.input_type = m.type;
-    m.map_hi = vsize == 1 ? 255 : 65535;
+    m.map_hi = vsize == 2 ? 65535 : 255;
     m.nshards = shards;
     struct store_writer *w = store_writer_create(dir, &m, repl, 1);
     assert_non_null(w);
@@ -90,7 +95,18 @@ static struct store *build(const char *name, const int64_t d[3], int vsize, int 
 
 static unsigned get_voxel(const void *p, int vsize, size_t i)
 {
+    if (vsize == 4) {
+        uint32_t v;
+        memcpy(&v, (const uint8_t *)p + 4 * i, 4);
+        return v;
+    }
     return vsize == 1 ? ((const uint8_t *)p)[i] : ((const uint16_t *)p)[i];
+}
+
+/* Channel c of voxel i (grey: c = 0, the value). */
+static unsigned get_chan(const void *p, int vsize, size_t i, int c)
+{
+    return vsize == 4 ? ((const uint8_t *)p)[4 * i + (size_t)c] : get_voxel(p, vsize, i);
 }
 
 /* Reassembles level l from its bricks, checking shared voxels agree. */
@@ -110,7 +126,8 @@ static void *assemble(struct store *s, int l)
         assert_int_equal(store_read_brick(s, id, buf, cap), 0);
         oct_brick_coords(lay, id, &lev, g);
         oct_brick_voxels(lay, lev, g, v0, c);
-        unsigned lo = 65535, hi = 0;
+        unsigned lo = 65535, hi = 0, clo[4] = {255, 255, 255, 255}, chi[4] = {0, 0, 0, 0};
+        uint32_t llo = UINT32_MAX, lhi = 0;
         for (int64_t z = 0; z < c[2]; z++)
             for (int64_t y = 0; y < c[1]; y++)
                 for (int64_t x = 0; x < c[0]; x++) {
@@ -119,6 +136,20 @@ static void *assemble(struct store *s, int l)
                     if (seen[k])
                         assert_int_equal(get_voxel(out, vsize, k), v); /* shared voxel */
                     seen[k] = 1;
+                    if (vsize == 4) {
+                        uint8_t px[4];
+                        memcpy(px, &v, 4);
+                        memcpy((uint8_t *)out + 4 * k, px, 4);
+                        /* luminance x 10000 from the Rec. 709 weights */
+                        uint32_t lum = 2126u * px[0] + 7152u * px[1] + 722u * px[2];
+                        llo = lum < llo ? lum : llo;
+                        lhi = lum > lhi ? lum : lhi;
+                        for (int ch = 0; ch < 4; ch++) {
+                            clo[ch] = px[ch] < clo[ch] ? px[ch] : clo[ch];
+                            chi[ch] = px[ch] > chi[ch] ? px[ch] : chi[ch];
+                        }
+                        continue;
+                    }
                     if (vsize == 1)
                         ((uint8_t *)out)[k] = (uint8_t)v;
                     else
@@ -126,8 +157,20 @@ static void *assemble(struct store *s, int l)
                     lo = v < lo ? v : lo;
                     hi = v > hi ? v : hi;
                 }
-        assert_int_equal(store_brick(s, id)->vmin, lo);
-        assert_int_equal(store_brick(s, id)->vmax, hi);
+        const struct store_brick *sb = store_brick(s, id);
+        if (vsize == 4) {
+            lo = llo / 10000;
+            hi = (lhi + 9999) / 10000;
+            for (int ch = 0; ch < 4; ch++) {
+                assert_int_equal(sb->cmin[ch], clo[ch]);
+                assert_int_equal(sb->cmax[ch], chi[ch]);
+            }
+        } else {
+            for (int ch = 0; ch < 4; ch++)
+                assert_true(sb->cmin[ch] == 0 && sb->cmax[ch] == 0);
+        }
+        assert_int_equal(sb->vmin, lo);
+        assert_int_equal(sb->vmax, hi);
     }
     for (size_t k = 0; k < n; k++)
         assert_true(seen[k]);
@@ -151,7 +194,8 @@ static void check_store(const int64_t d[3], int vsize, int brick, int shards)
         int hx = c->shift[0] > f->shift[0], hy = c->shift[1] > f->shift[1], hz = c->shift[2] > f->shift[2];
         for (int64_t z = 0; z < c->dims[2]; z++)
             for (int64_t y = 0; y < c->dims[1]; y++)
-                for (int64_t x = 0; x < c->dims[0]; x++) {
+                for (int64_t x = 0; x < c->dims[0]; x++)
+                for (int ch = 0; ch < (vsize == 4 ? 4 : 1); ch++) {
                     unsigned sum = 0, cnt = 0;
                     for (int dz = 0; dz <= hz; dz++)
                         for (int dy = 0; dy <= hy; dy++)
@@ -160,12 +204,12 @@ static void check_store(const int64_t d[3], int vsize, int brick, int shards)
                                         fz = hz ? 2 * z + dz : z;
                                 if (fx >= f->dims[0] || fy >= f->dims[1] || fz >= f->dims[2])
                                     continue;
-                                sum += get_voxel(fine, vsize, (size_t)((fz * f->dims[1] + fy) * f->dims[0] + fx));
+                                sum += get_chan(fine, vsize, (size_t)((fz * f->dims[1] + fy) * f->dims[0] + fx), ch);
                                 cnt++;
                             }
                     unsigned want = (sum + cnt / 2) / cnt;
-                    assert_int_equal(get_voxel(coarse, vsize,
-                                               (size_t)((z * c->dims[1] + y) * c->dims[0] + x)), want);
+                    assert_int_equal(get_chan(coarse, vsize,
+                                              (size_t)((z * c->dims[1] + y) * c->dims[0] + x), ch), want);
                 }
         free(fine);
         fine = coarse;
@@ -182,6 +226,8 @@ static void test_round_trip_table(void **state)
         {{1, 1, 1}, 2, 8, 1},   {{1, 1, 1}, 1, 64, 3},  {{7, 300, 5}, 2, 8, 2},
         {{7, 300, 5}, 1, 16, 4}, {{33, 17, 9}, 2, 4, 3}, {{2, 2, 2}, 2, 2, 1},
         {{64, 64, 64}, 2, 64, 1}, {{65, 64, 63}, 1, 32, 5}, {{40, 3, 1}, 2, 8, 2},
+        {{1, 1, 1}, 4, 8, 1},   {{33, 17, 9}, 4, 4, 3}, {{65, 31, 20}, 4, 16, 2},
+        {{40, 3, 1}, 4, 8, 2},
     };
     for (row_mode = 0; row_mode <= 1; row_mode++)
         for (size_t i = 0; i < sizeof cases / sizeof cases[0]; i++)
@@ -457,6 +503,142 @@ static void test_bad_store_inputs(void **state)
     free(vol);
 }
 
+/* Rewrites store `name` (grey) as version 1 wrote it: 64-byte brick entries,
+ * version 1 in every header, checksums recomputed. */
+static void make_version1(const char *name, int nshards)
+{
+    char *ip = strdup(file_path(name, "index.bwi"));
+    FILE *f = fopen(ip, "rb");
+    assert_non_null(f);
+    unsigned char *b = malloc(1 << 20);
+    size_t n = fread(b, 1, 1 << 20, f);
+    fclose(f);
+    uint32_t nlevels, nbricks;
+    memcpy(&nlevels, b + 24, 4);
+    memcpy(&nbricks, b + 32, 4);
+    unsigned char *o = malloc(n);
+    size_t head = 160 + (size_t)nlevels * 64, m = head;
+    memcpy(o, b, head);
+    for (uint32_t i = 0; i < nbricks; i++, m += 64)
+        memcpy(o + m, b + head + (size_t)i * 72, 64);
+    memcpy(o + m, b + head + (size_t)nbricks * 72, n - head - (size_t)nbricks * 72);
+    m += n - head - (size_t)nbricks * 72;
+    uint32_t v1 = 1, e64 = 64, c;
+    uint64_t len = m;
+    memcpy(o + 8, &v1, 4);
+    memcpy(o + 20, &e64, 4);
+    memcpy(o + 144, &len, 8);
+    c = crc32c(0, o + 160, m - 160);
+    memcpy(o + 152, &c, 4);
+    c = crc32c(0, o, 156);
+    memcpy(o + 156, &c, 4);
+    assert_non_null(f = fopen(ip, "wb"));
+    assert_int_equal(fwrite(o, 1, m, f), m);
+    fclose(f);
+    for (int k = -1; k < nshards; k++) {
+        char nm[32];
+        snprintf(nm, sizeof nm, k < 0 ? "coarse.bwd" : "shard-%04d.bwd", k);
+        int fd = open(file_path(name, nm), O_RDWR);
+        unsigned char h[64];
+        assert_true(fd >= 0);
+        assert_int_equal(pread(fd, h, 64, 0), 64);
+        memcpy(h + 8, &v1, 4);
+        c = crc32c(0, h, 60);
+        memcpy(h + 60, &c, 4);
+        assert_int_equal(pwrite(fd, h, 64, 0), 64);
+        close(fd);
+    }
+    free(ip);
+    free(b);
+    free(o);
+}
+
+/* A version-1 grey store opens and reads the same voxels and ranges; a
+ * version from the future is refused in one line naming the field. */
+static void test_version1_store(void **state)
+{
+    (void)state;
+    int64_t d[3] = {21, 10, 9};
+    void *vol = make_volume(d, 2, 17);
+    row_mode = 1;
+    struct store *s = build("v1", d, 2, 8, 2, vol, 0);
+    void *want = assemble(s, store_layout(s)->nlevels - 1);
+    store_close(s);
+    make_version1("v1", 2);
+    s = store_open(file_path("v1", ""));
+    if (!s)
+        fail_msg("version-1 store refused: %s", bw_errmsg());
+    void *got = assemble(s, store_layout(s)->nlevels - 1);
+    assert_memory_equal(got, vol, (size_t)(d[0] * d[1] * d[2]) * 2);
+    assert_memory_equal(got, want, (size_t)(d[0] * d[1] * d[2]) * 2);
+    store_close(s);
+    free(got);
+    free(want);
+
+    /* version 3: refused, one line naming index.bwi and 'version' */
+    char *ip = strdup(file_path("v1", "index.bwi"));
+    int fd = open(ip, O_RDWR);
+    unsigned char h[160];
+    uint32_t v3 = 3, c;
+    assert_true(fd >= 0);
+    assert_int_equal(pread(fd, h, 160, 0), 160);
+    memcpy(h + 8, &v3, 4);
+    c = crc32c(0, h, 156);
+    memcpy(h + 156, &c, 4);
+    assert_int_equal(pwrite(fd, h, 160, 0), 160);
+    close(fd);
+    assert_null(store_open(file_path("v1", "")));
+    assert_non_null(strstr(bw_errmsg(), "index.bwi: field 'version': 3, this build reads 1..2"));
+    assert_null(strchr(bw_errmsg(), '\n'));
+    free(ip);
+    free(vol);
+}
+
+/* store_set_scalar: vmin/vmax follow the chosen channel of an rgba8 store
+ * and come back to luminance; a grey store takes only luminance. */
+static void test_scalar_ranges(void **state)
+{
+    (void)state;
+    int64_t d[3] = {19, 12, 10};
+    void *vol = make_volume(d, 4, 3);
+    row_mode = 0;
+    struct store *s = build("scalar", d, 4, 8, 1, vol, 1 << 20);
+    const struct oct_layout *lay = store_layout(s);
+    assert_int_equal(store_get_scalar(s), STORE_LUMINANCE);
+    for (int c = STORE_R; c <= STORE_A; c++) {
+        assert_int_equal(store_set_scalar(s, (enum store_scalar)c), 0);
+        for (int64_t id = 0; id < lay->nbricks; id++) {
+            const struct store_brick *b = store_brick(s, id);
+            assert_int_equal(b->vmin, b->cmin[c - 1]);
+            assert_int_equal(b->vmax, b->cmax[c - 1]);
+        }
+    }
+    assert_int_equal(store_set_scalar(s, STORE_LUMINANCE), 0);
+    for (int64_t id = 0; id < lay->nbricks; id++) {
+        const struct store_brick *b = store_brick(s, id);
+        assert_true(b->vmin == b->lmin && b->vmax == b->lmax && b->lmin <= b->lmax);
+    }
+    float w[4];
+    store_scalar_weights(STORE_LUMINANCE, w);
+    assert_true(w[0] == 0.2126f && w[1] == 0.7152f && w[2] == 0.0722f && w[3] == 0.0f);
+    store_scalar_weights(STORE_B, w);
+    assert_true(w[0] == 0.0f && w[1] == 0.0f && w[2] == 1.0f && w[3] == 0.0f);
+    enum store_scalar sc;
+    assert_int_equal(store_scalar_parse("a", &sc), 0);
+    assert_int_equal(sc, STORE_A);
+    assert_int_equal(store_scalar_parse("lum", &sc), -BW_EARG);
+    store_close(s);
+    free(vol);
+    vol = make_volume(d, 1, 3);
+    s = build("scalar8", d, 1, 8, 1, vol, 1 << 20);
+    assert_int_equal(store_set_scalar(s, STORE_LUMINANCE), 0);
+    assert_int_equal(store_set_scalar(s, STORE_G), -BW_EARG);
+    assert_non_null(strstr(bw_errmsg(), "--opacity-from g: "));
+    assert_non_null(strstr(bw_errmsg(), "scalar8 is a grey store (u8)"));
+    store_close(s);
+    free(vol);
+}
+
 static void test_crc32c_known_value(void **state)
 {
     (void)state;
@@ -480,6 +662,8 @@ int main(void)
         cmocka_unit_test(test_checksums_catch_every_bit),
         cmocka_unit_test(test_shards_balanced),
         cmocka_unit_test(test_bad_store_inputs),
+        cmocka_unit_test(test_version1_store),
+        cmocka_unit_test(test_scalar_ranges),
     };
     return cmocka_run_group_tests(tests, setup_dir, teardown_dir);
 }

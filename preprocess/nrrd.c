@@ -32,7 +32,7 @@
 
 enum field {
     F_TYPE, F_DIMENSION, F_SIZES, F_ENCODING, F_ENDIAN, F_SPACINGS,
-    F_DIRECTIONS, F_LINESKIP, F_BYTESKIP, F_DATAFILE, F_COUNT
+    F_DIRECTIONS, F_LINESKIP, F_BYTESKIP, F_DATAFILE, F_MIN, F_MAX, F_COUNT
 };
 
 /* Fields we interpret, and accepted fields we ignore (id F_COUNT). */
@@ -42,12 +42,12 @@ static const struct { const char *name; int id; } field_names[] = {
     {"space directions", F_DIRECTIONS}, {"line skip", F_LINESKIP},
     {"lineskip", F_LINESKIP}, {"byte skip", F_BYTESKIP},
     {"byteskip", F_BYTESKIP}, {"data file", F_DATAFILE},
-    {"datafile", F_DATAFILE},
+    {"datafile", F_DATAFILE}, {"min", F_MIN}, {"max", F_MAX},
 };
 
 static const char *const field_label[F_COUNT] = {
     "type", "dimension", "sizes", "encoding", "endian", "spacings",
-    "space directions", "line skip", "byte skip", "data file",
+    "space directions", "line skip", "byte skip", "data file", "min", "max",
 };
 
 static const struct { const char *name; enum bw_type t; } type_names[] = {
@@ -442,6 +442,29 @@ static int interpret(const struct header *h, struct vol_src *d)
     if (byteskip == -1 && d->gzip)
         return bw_error(BW_EFORMAT, "%s: field 'byte skip': value -1 is only "
                         "allowed with encoding raw", h->path);
+
+    if (h->value[F_MIN] || h->value[F_MAX]) {
+        /* The declared range of the values (12-bit data in 16 bits: min 0,
+         * max 4095): it plays the part of --range. */
+        double r[2];
+        for (int k = 0; k < 2; k++) {
+            int f = k ? F_MAX : F_MIN;
+            char *end;
+            if (h->value[f] == NULL)
+                return bw_error(BW_EFORMAT, "%s: field '%s' given without '%s'",
+                                h->path, field_label[k ? F_MIN : F_MAX],
+                                field_label[f]);
+            r[k] = strtod(h->value[f], &end);
+            if (end == h->value[f] || *trim(end) != '\0' || !isfinite(r[k]))
+                return bad_value(h, f, "a finite number");
+        }
+        if (!(r[0] < r[1]) || !isfinite(r[1] - r[0]))
+            return bw_error(BW_EFORMAT, "%s: fields 'min' %s and 'max' %s: need "
+                            "min < max", h->path, h->value[F_MIN], h->value[F_MAX]);
+        d->have_range = 1;
+        d->range[0] = r[0];
+        d->range[1] = r[1];
+    }
 
     for (int a = 0; a < 3; a++) {
         d->dims[a] = sizes[first + a];

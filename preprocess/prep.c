@@ -36,6 +36,9 @@ static char *metadata_json(const struct prep_opts *o, const struct vol_info *vi,
     cJSON_AddStringToObject(map, "stored_type", bw_type_name(vi->stored_type));
     cJSON_AddNumberToObject(map, "input_at_stored_0", m->map_lo);
     cJSON_AddNumberToObject(map, "input_at_stored_max", m->map_hi);
+    cJSON_AddBoolToObject(map, "declared_range", vi->have_range);
+    if (vi->have_range)
+        cJSON_AddNumberToObject(map, "clamped_voxels", (double)vi->clamped);
     char *s = cJSON_PrintUnformatted(root);
     cJSON_Delete(root);
     return s;
@@ -143,6 +146,10 @@ int prep_store(const struct prep_opts *o, struct prep_result *r)
     r->input_bytes = (uint64_t)slice * (uint64_t)vi->dims[2];
     r->stored_type = bw_type_name(vi->stored_type);
     r->input_type = bw_type_name(vi->input_type);
+    r->have_range = vi->have_range;
+    r->map_lo = m.map_lo;
+    r->map_hi = m.map_hi;
+    r->clamped = vi->clamped;
     if (!(json = metadata_json(o, vi, &m))) {
         rc = bw_error(BW_ENOMEM, "no memory for metadata");
         goto out;

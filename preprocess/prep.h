@@ -31,6 +31,9 @@ struct prep_result {
     uint64_t input_bytes, store_bytes;
     double seconds;
     const char *stored_type, *input_type;
+    int have_range;           /* the mapping is a declared range */
+    double map_lo, map_hi;    /* the store's value mapping */
+    int64_t clamped;          /* voxels outside the declared range, clamped */
 };
 
 /* Runs the job.  0, or a negative BW_E* code with the message; on failure

@@ -46,8 +46,12 @@ static void usage(FILE *f)
         "  --type T                raw input: u8, u16, i16 or f32\n"
         "  --endian E              raw input: little (default) or big\n"
         "  --spacing A,B,C         voxel size (default: the file's, else 1,1,1)\n"
-        "  --range LO,HI           i16/f32 input: values mapped to 0 and 65535\n"
-        "                          (default: the input's min and max)\n"
+        "  --range LO,HI           the valid range of the input's values, mapped to\n"
+        "                          stored 0 and 65535 (255 for u8); values outside\n"
+        "                          are clamped (default: i16/f32 the input's min and\n"
+        "                          max, u8/u16 kept as they are; NRRD min/max\n"
+        "                          fields declare it too).  12-bit data in 16 bits:\n"
+        "                          --range 0,4095\n"
         "  --brick B               voxels per brick edge (default 64; 32, 64,\n"
         "                          128, 256 are the usual; any of 2..1024)\n"
         "  --shards S              shard files for the finer levels (default 1)\n"
@@ -161,6 +165,10 @@ int main(int argc, char **argv)
         fprintf(stderr, "brickwall-prep: %s\n", bw_errmsg());
         return 1;
     }
+    if (r.clamped > 0)
+        fprintf(stderr, "brickwall-prep: warning: %s: %lld voxels outside the declared "
+                "range [%g, %g] were clamped to it\n", a.vol.path ? a.vol.path : a.out,
+                (long long)r.clamped, r.map_lo, r.map_hi);
     printf("%s: %lldx%lldx%lld %s (%s input), brick %d, %d levels, %lld bricks, "
            "%.1f MB in %.2f s (%.1f MB/s in), peak RSS %.1f MiB\n",
            a.out, (long long)r.dims[0], (long long)r.dims[1], (long long)r.dims[2],

@@ -31,6 +31,9 @@ struct vol_src {
     int64_t skip;              /* gzip: decompressed bytes before the voxels */
     int have_scl;              /* NIfTI scl_slope/scl_inter apply */
     double slope, inter;       /* physical = slope * stored + inter */
+    int have_range;            /* the header declares the valid range of the
+                                  (physical) values, e.g. NRRD min/max */
+    double range[2];
 };
 
 /* Parses and validates the NRRD header at path (attached .nrrd or detached

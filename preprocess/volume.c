@@ -59,7 +59,10 @@ struct vol {
     int have_scl;
     double slope, inter;
     double lo, hi;             /* i16/f32: the physical values of 0, 65535 */
-    uint16_t *lut;             /* i16: stored value per raw 16-bit pattern */
+    uint16_t *lut;             /* i16, and u8/u16 with a range: stored value
+                                  per raw 8- or 16-bit pattern */
+    unsigned char *outside;    /* with lut: 1 for the patterns outside the
+                                  range (clamped, counted in info.clamped) */
     void *buf;                 /* CHUNK_BYTES of raw input */
     int64_t next_z;
 };
@@ -376,18 +379,23 @@ static double physical(const struct vol *v, double raw)
     return v->have_scl ? v->slope * raw + v->inter : raw;
 }
 
-/* The contract's mapping of a physical value to u16. */
-static uint16_t map_u16(const struct vol *v, double x)
+/* The contract's mapping of a physical value to 0..top (65535 for u16). */
+static uint16_t map_top(const struct vol *v, double x, double top)
 {
     double t;
     if (v->hi == v->lo)
         return 0;
-    t = (x - v->lo) / (v->hi - v->lo) * 65535.0;
+    t = (x - v->lo) / (v->hi - v->lo) * top;
     if (!(t > 0.0))
         return 0;
-    if (t >= 65535.0)
-        return 65535;
+    if (t >= top)
+        return (uint16_t)top;
     return (uint16_t)round(t);
+}
+
+static uint16_t map_u16(const struct vol *v, double x)
+{
+    return map_top(v, x, 65535.0);
 }
 
 static int nan_error(const struct vol *v, int64_t index, float x)
@@ -453,15 +461,44 @@ static int find_range(struct vol *v)
     return 0;
 }
 
+/* The table from every raw pattern of an i16, u16 or u8 input to its stored
+ * value over [v->lo, v->hi] (stored u16 for i16 and u16 input, u8 for u8),
+ * and which patterns fall outside that range. */
 static int build_lut(struct vol *v)
 {
-    v->lut = malloc(65536 * sizeof *v->lut);
-    if (v->lut == NULL)
-        return bw_error(BW_ENOMEM, "%s: cannot allocate the i16 table",
-                        v->info.source);
-    for (int r = INT16_MIN; r <= INT16_MAX; r++)
-        v->lut[(uint16_t)(int16_t)r] = map_u16(v, physical(v, r));
+    int n = v->src.type == BW_U8 ? 256 : 65536;
+    double top = v->src.type == BW_U8 ? 255.0 : 65535.0;
+    v->lut = malloc((size_t)n * sizeof *v->lut);
+    v->outside = malloc((size_t)n);
+    if (v->lut == NULL || v->outside == NULL)
+        return bw_error(BW_ENOMEM, "%s: cannot allocate the %s table",
+                        v->info.source, bw_type_name(v->src.type));
+    for (int i = 0; i < n; i++) {
+        double x = physical(v, v->src.type == BW_I16 ? (double)(int16_t)(uint16_t)i : i);
+        v->lut[i] = map_top(v, x, top);
+        v->outside[i] = x < fmin(v->lo, v->hi) || x > fmax(v->lo, v->hi);
+    }
     return 0;
+}
+
+/* u8/u16 input with a range: maps n voxels in place through the table. */
+static void map_in_place(struct vol *v, void *p, size_t n)
+{
+    int64_t out = 0;
+    if (v->src.type == BW_U8) {
+        uint8_t *b = p;
+        for (size_t i = 0; i < n; i++) {
+            out += v->outside[b[i]];
+            b[i] = (uint8_t)v->lut[b[i]];
+        }
+    } else {
+        uint16_t *b = p;
+        for (size_t i = 0; i < n; i++) {
+            out += v->outside[b[i]];
+            b[i] = v->lut[b[i]];
+        }
+    }
+    v->info.clamped += out;
 }
 
 /* Converts n input voxels in v->buf (already in host byte order) to out. */
@@ -469,8 +506,12 @@ static int convert(struct vol *v, size_t n, uint16_t *out, int64_t index)
 {
     if (v->src.type == BW_I16) {
         const uint16_t *s = v->buf;
-        for (size_t i = 0; i < n; i++)
+        int64_t outside = 0;
+        for (size_t i = 0; i < n; i++) {
+            outside += v->outside[s[i]];
             out[i] = v->lut[s[i]];
+        }
+        v->info.clamped += outside;
         return 0;
     }
     const float *s = v->buf;
@@ -611,6 +652,19 @@ static int open_file(struct vol *v, const struct vol_opts *o)
     case BW_U16: {
         double top = d->type == BW_U8 ? 255.0 : 65535.0;
         v->info.stored_type = d->type;
+        if (o->have_range || d->have_range) {
+            /* A declared valid range (12-bit data in 16 bits: 0,4095) is
+             * stretched over the stored type, so the store holds what a
+             * scaled copy of the data would; values outside are clamped. */
+            v->lo = o->have_range ? o->range[0] : d->range[0];
+            v->hi = o->have_range ? o->range[1] : d->range[1];
+            v->info.have_range = 1;
+            v->info.map_lo = v->lo;
+            v->info.map_hi = v->hi;
+            if ((rc = build_lut(v)) < 0)
+                return rc;
+            break;
+        }
         v->info.map_lo = v->have_scl ? v->inter : 0.0;
         v->info.map_hi = v->have_scl ? v->slope * top + v->inter : top;
         v->have_scl = 0; /* stored values stay raw; scl lives in the map */
@@ -628,9 +682,10 @@ static int open_file(struct vol *v, const struct vol_opts *o)
     case BW_I16:
     case BW_F32:
         v->info.stored_type = BW_U16;
-        if (o->have_range) {
-            v->lo = o->range[0];
-            v->hi = o->range[1];
+        if (o->have_range || d->have_range) {
+            v->lo = o->have_range ? o->range[0] : d->range[0];
+            v->hi = o->have_range ? o->range[1] : d->range[1];
+            v->info.have_range = 1;
         } else {
             if ((rc = stream_open(v)) < 0 || (rc = find_range(v)) < 0)
                 return rc;
@@ -736,6 +791,8 @@ int vol_read_slices(struct vol *v, int64_t n, void *out)
             goto fail;
         if (v->swap)
             swap16(out, (size_t)left);
+        if (v->lut)
+            map_in_place(v, out, (size_t)left);
     } else {
         size_t per = CHUNK_BYTES / tsize;
         uint16_t *dst = out;
@@ -769,6 +826,7 @@ void vol_close(struct vol *v)
     vol__tiff_close(v->tiff);
     free(v->synth_table);
     free(v->lut);
+    free(v->outside);
     free(v->buf);
     free(v);
 }

@@ -5,7 +5,9 @@
  *
  * A reader delivers z-slices in order, already converted to the stored type:
  * u8 stays u8, u16 stays u16; i16 and f32 are mapped linearly to u16 over the
- * input's [min, max] (found by a first streaming pass) or over --range.
+ * input's [min, max] (found by a first streaming pass) or over a declared
+ * range (--range, or NRRD's min/max fields), which on u8/u16 input is
+ * stretched over 0..255/65535 (values outside it clamped and counted).
  * NIfTI scl_slope/scl_inter (slope != 0) is folded into the recorded value
  * mapping, never into the stored values of u8/u16 input.  Memory use is a few
  * slices, whatever the volume size.
@@ -28,7 +30,10 @@ struct vol_opts {
     int have_spacing;         /* --spacing overrides the file's */
     double spacing[3];
     int have_range;           /* --range lo,hi: the input values mapped to
-                                 stored 0 and stored max (i16/f32 input) */
+                                 stored 0 and stored max (any input; on
+                                 u8/u16 input, e.g. 12-bit data in 16 bits,
+                                 the range is stretched over the stored
+                                 type, as in a scaled copy) */
     double range[2];
 };
 
@@ -48,6 +53,10 @@ struct vol_info {
     /* input = map_lo + stored / stored_max * (map_hi - map_lo) */
     double map_lo, map_hi;
     const char *format;       /* "raw", "nrrd", "nifti", "tiff", "synthetic" */
+    int have_range;           /* the mapping is a declared range (--range,
+                                 or the header's: NRRD min/max) */
+    int64_t clamped;          /* voxels read so far that lay outside the
+                                 declared range and were clamped to it */
     char source[512];         /* the path, or the synthetic spec */
 };
 

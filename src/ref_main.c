@@ -35,6 +35,8 @@ struct args {
     int level;            /* -1: the finest */
     int frames;
     int rescale, png;
+    int have_window;
+    double window[2];       /* --window CENTER,WIDTH, input units */
     double step_fraction;
     int threads;          /* 0: one per CPU */
 };
@@ -57,6 +59,7 @@ static void usage(FILE *f)
         "  --out DIR              output directory (created)\n"
         "  --frames K             orbit animation of K frames (default 1)\n"
         "  --tf-rescale           fit the TF to the data range (presets always are)\n"
+        "  --window C,W           fit the TF to [C - W/2, C + W/2] in input units\n"
         "  --step-fraction F      depth step as a fraction of s0, the smallest voxel\n"
         "                         spacing of the finest level; a number or A/B\n"
         "                         (default 1/16); the error falls as step^2\n"
@@ -97,13 +100,14 @@ static int parse_fraction(const char *s, double *out)
 static int parse_args(int argc, char **argv, struct args *a)
 {
     enum { O_STORE = 256, O_LEVEL, O_SYN, O_WALL, O_CAMERA, O_TF, O_OUT, O_FRAMES,
-           O_RESCALE, O_STEP, O_THREADS, O_PNG };
+           O_RESCALE, O_STEP, O_THREADS, O_PNG, O_WINDOW };
     static const struct option opts[] = {
         {"store", required_argument, 0, O_STORE}, {"level", required_argument, 0, O_LEVEL},
         {"synthetic", required_argument, 0, O_SYN}, {"wall", required_argument, 0, O_WALL},
         {"camera", required_argument, 0, O_CAMERA}, {"tf", required_argument, 0, O_TF},
         {"out", required_argument, 0, O_OUT}, {"frames", required_argument, 0, O_FRAMES},
         {"tf-rescale", no_argument, 0, O_RESCALE},
+        {"window", required_argument, 0, O_WINDOW},
         {"step-fraction", required_argument, 0, O_STEP},
         {"threads", required_argument, 0, O_THREADS}, {"png", no_argument, 0, O_PNG},
         {"help", no_argument, 0, 'h'}, {0, 0, 0, 0}};
@@ -132,6 +136,11 @@ static int parse_args(int argc, char **argv, struct args *a)
                 return bw_error(BW_EARG, "--frames: bad value '%s' (1..1000000)", optarg);
             break;
         case O_RESCALE: a->rescale = 1; break;
+        case O_WINDOW:
+            if (tf_window_parse(optarg, a->window) < 0)
+                return -BW_EARG;
+            a->have_window = 1;
+            break;
         case O_STEP:
             if (parse_fraction(optarg, &a->step_fraction) < 0)
                 return bw_error(BW_EARG, "--step-fraction: bad value '%s' (a number > 0 "
@@ -235,7 +244,8 @@ int main(int argc, char **argv)
     scene_loaded = 1;
     if ((rc = open_source(&a, &st, &src, &lo, &hi)) < 0)
         goto out;
-    scene_fit_tf(&sc, lo, hi, a.rescale);
+    scene_fit_tf(&sc, lo, hi, a.rescale, st ? store_meta(st)->input_type : BW_U16,
+                 a.have_window ? a.window : NULL);
     if ((rc = scene_mkdir_p(a.out)) < 0)
         goto out;
     if (!(im = image_new(sc.wall.tile_w, sc.wall.tile_h))) {

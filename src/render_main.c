@@ -40,6 +40,8 @@
 struct args {
     const char *store, *wall, *camera, *tf, *out, *stats, *shard_dir, *log_dir;
     int frames, max_frames, level, png16, exr, mosaic, bezels, tf_rescale, device, quiet;
+    int have_window;
+    double window[2];       /* --window CENTER,WIDTH, input units */
     double sampling, ert, lod_error, frame_budget_ms;
     int progressive, motion_scale;
     struct render_clip clip;
@@ -61,9 +63,11 @@ static void usage(FILE *f)
         "                       (default desktop)\n"
         "  --camera CAM         JSON file (VTK names) or orbit:azimuth=A,elevation=E,distance=D\n"
         "                       (default orbit:azimuth=30,elevation=20,distance=1.5)\n"
-        "  --tf TF              ParaView colour-map JSON or preset: grey, ct-bone, rainbow,\n"
-        "                       cool-warm (default grey)\n"
+        "  --tf TF              ParaView colour-map JSON or preset: grey, ct-bone,\n"
+        "                       ct-soft, ct-lung, rainbow, cool-warm (default grey)\n"
         "  --tf-rescale         fit a TF file's range to the data range (presets always fit)\n"
+        "  --window C,W         fit the TF to [C - W/2, C + W/2] in input units (HU on\n"
+        "                       int16 CT: --window 40,400); ct-* presets are in HU there\n"
         "  --out DIR            output directory (required)\n"
         "  --frames K           frames; an orbit advances 360/K degrees a frame (default 1)\n"
         "  --max-frames M       render only the first M of the K frames (default all)\n"
@@ -115,7 +119,7 @@ static int parse_args(int argc, char **argv, struct args *a)
            O_ERT, O_MAXF, O_DEVICE, O_DBRICKS, O_DMEM, O_RMEM, O_SHARDDIR, O_PNG16, O_EXR,
            O_MOSAIC, O_BEZELS, O_BG, O_STATS, O_LOGDIR, O_RESCALE, O_NOSKIP, O_QUIET,
            O_LOD, O_PROG, O_CLIPBOX, O_CLIPPLANE, O_CONTROL, O_MOTION, O_FBUDGET, O_PATH,
-           O_HTTP, O_CLASSIFY, O_JITTER };
+           O_HTTP, O_CLASSIFY, O_JITTER, O_WINDOW };
     static const struct option opts[] = {
         {"store", 1, 0, O_STORE}, {"wall", 1, 0, O_WALL}, {"camera", 1, 0, O_CAMERA},
         {"tf", 1, 0, O_TF}, {"out", 1, 0, O_OUT}, {"frames", 1, 0, O_FRAMES}, {"max-frames", 1, 0, O_MAXF},
@@ -131,6 +135,7 @@ static int parse_args(int argc, char **argv, struct args *a)
         {"control", 1, 0, O_CONTROL}, {"motion-scale", 1, 0, O_MOTION},
         {"frame-budget", 1, 0, O_FBUDGET}, {"path", 1, 0, O_PATH}, {"http", 1, 0, O_HTTP},
         {"classify", 1, 0, O_CLASSIFY}, {"jitter", 0, 0, O_JITTER},
+        {"window", 1, 0, O_WINDOW},
         {"help", 0, 0, 'h'}, {0, 0, 0, 0}};
     memset(a, 0, sizeof *a);
     a->wall = "desktop";
@@ -218,6 +223,11 @@ static int parse_args(int argc, char **argv, struct args *a)
         case O_STATS: a->stats = optarg; break;
         case O_LOGDIR: a->log_dir = optarg; break;
         case O_RESCALE: a->tf_rescale = 1; break;
+        case O_WINDOW:
+            if (tf_window_parse(optarg, a->window) < 0)
+                return -BW_EARG;
+            a->have_window = 1;
+            break;
         case O_NOSKIP: a->empty_skip = 0; break;
         case O_QUIET: a->quiet = 1; break;
         case O_LOD:
@@ -424,7 +434,8 @@ static int open_job(struct job *j)
         return rc;
     double lo, hi;
     store_value_range(j->s, &lo, &hi);
-    scene_fit_tf(&j->sc, lo, hi, a->tf_rescale);
+    scene_fit_tf(&j->sc, lo, hi, a->tf_rescale, m->input_type,
+                 a->have_window ? a->window : NULL);
     if ((rc = scene_mkdir_p(a->out)) < 0)
         return rc;
     if (a->stats && j->rank == 0) {

@@ -23,10 +23,10 @@ int scene_load(struct scene *sc, const char *wall, const char *camera,
     return tf_parse(tf, &sc->tf);
 }
 
-void scene_fit_tf(struct scene *sc, double lo, double hi, int rescale)
+void scene_fit_tf(struct scene *sc, double lo, double hi, int rescale,
+                  enum bw_type input_type, const double *window)
 {
-    if (sc->tf.is_preset || rescale)
-        tf_rescale(&sc->tf, lo, hi);
+    tf_fit(&sc->tf, lo, hi, rescale, input_type == BW_I16, window);
 }
 
 int scene_view(const struct scene *sc, const double box_lo[3], const double box_hi[3],

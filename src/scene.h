@@ -23,9 +23,12 @@ struct scene {
  * BW_E* code with the message of the spec that failed. */
 int scene_load(struct scene *sc, const char *wall, const char *camera,
                const char *tf, int frames);
-/* Fits the TF to the data range [lo, hi] (input units) when it is a preset
- * or when rescale is set; otherwise leaves it in the file's units. */
-void scene_fit_tf(struct scene *sc, double lo, double hi, int rescale);
+/* Fits the TF to data of value range [lo, hi] (input units) as tf_fit()
+ * says: window (center, width; NULL for none) first, CT presets at their
+ * HU on int16 input (input_type BW_I16), other presets (or any TF with
+ * rescale) to [lo, hi]; a TF file otherwise keeps its own units. */
+void scene_fit_tf(struct scene *sc, double lo, double hi, int rescale,
+                  enum bw_type input_type, const double *window);
 /* The view of frame f for a volume box. */
 int scene_view(const struct scene *sc, const double box_lo[3],
                const double box_hi[3], int frame, struct view *v);

@@ -51,7 +51,15 @@ struct preset {
     int n_rgb, n_alpha;
     const struct tf_rgb_point *rgb;
     const struct tf_alpha_point *alpha;
+    double hu_lo, hu_hi;    /* CT presets: the HU of x = 0 and x = 1 */
 };
+
+/* CT presets are written as fractions of HU_LO..HU_HI, so that on data that
+ * is not in HU they fit the data range exactly as before; HU(h) is the
+ * fraction of h Hounsfield units. */
+#define HU_LO (-1024.0)
+#define HU_HI 3071.0
+#define HU(h) (((h) - HU_LO) / (HU_HI - HU_LO))
 
 static const struct tf_rgb_point grey_rgb[] = {
     {0, 0, 0, 0}, {1, 1, 1, 1}};
@@ -71,6 +79,36 @@ static const struct tf_alpha_point ct_alpha[] = {
     {0.00, 0.00, 0.5, 0}, {0.22, 0.00, 0.5, 0}, {0.25, 0.04, 0.5, 0},
     {0.30, 0.05, 0.5, 0}, {0.42, 0.85, 0.5, 0}, {1.00, 0.95, 0.5, 0}};
 
+/* Soft tissue: fat (-100 HU) faint yellow, muscle and organs (20..80 HU)
+ * red, contrast and bone (> 200 HU) pale and opaque; air transparent. */
+static const struct tf_rgb_point ctsoft_rgb[] = {
+    {0.0, 0.00, 0.00, 0.00},
+    {HU(-200), 0.60, 0.50, 0.20},
+    {HU(-100), 0.90, 0.80, 0.40},
+    {HU(20), 0.80, 0.30, 0.25},
+    {HU(80), 0.95, 0.45, 0.40},
+    {HU(300), 1.00, 0.95, 0.90},
+    {1.0, 1.00, 1.00, 1.00}};
+static const struct tf_alpha_point ctsoft_alpha[] = {
+    {0.0, 0.00, 0.5, 0}, {HU(-200), 0.00, 0.5, 0}, {HU(-100), 0.02, 0.5, 0},
+    {HU(0), 0.04, 0.5, 0}, {HU(80), 0.20, 0.5, 0}, {HU(300), 0.60, 0.5, 0},
+    {1.0, 0.80, 0.5, 0}};
+
+/* Lung: air (< -950 HU) transparent, parenchyma (-900..-500 HU) a faint
+ * blue haze, vessels and airway walls (-300..100 HU) red, the chest wall
+ * beyond it faint so that it does not hide the lungs. */
+static const struct tf_rgb_point ctlung_rgb[] = {
+    {0.0, 0.00, 0.00, 0.00},
+    {HU(-900), 0.30, 0.50, 0.90},
+    {HU(-500), 0.60, 0.75, 1.00},
+    {HU(-300), 0.90, 0.40, 0.35},
+    {HU(100), 1.00, 0.60, 0.55},
+    {1.0, 1.00, 1.00, 1.00}};
+static const struct tf_alpha_point ctlung_alpha[] = {
+    {0.0, 0.00, 0.5, 0}, {HU(-950), 0.00, 0.5, 0}, {HU(-850), 0.01, 0.5, 0},
+    {HU(-500), 0.03, 0.5, 0}, {HU(-300), 0.35, 0.5, 0}, {HU(100), 0.10, 0.5, 0},
+    {1.0, 0.05, 0.5, 0}};
+
 static const struct tf_rgb_point rainbow_rgb[] = {
     {0.00, 0, 0, 1}, {0.25, 0, 1, 1}, {0.50, 0, 1, 0}, {0.75, 1, 1, 0},
     {1.00, 1, 0, 0}};
@@ -85,12 +123,16 @@ static const struct tf_rgb_point coolwarm_rgb[] = {
 
 #define N(a) ((int)(sizeof(a) / sizeof((a)[0])))
 static const struct preset presets[] = {
-    {"grey", TF_RGB, N(grey_rgb), N(grey_alpha), grey_rgb, grey_alpha},
-    {"ct-bone", TF_RGB, N(ct_rgb), N(ct_alpha), ct_rgb, ct_alpha},
+    {"grey", TF_RGB, N(grey_rgb), N(grey_alpha), grey_rgb, grey_alpha, 0, 0},
+    {"ct-bone", TF_RGB, N(ct_rgb), N(ct_alpha), ct_rgb, ct_alpha, HU_LO, HU_HI},
+    {"ct-soft", TF_RGB, N(ctsoft_rgb), N(ctsoft_alpha), ctsoft_rgb, ctsoft_alpha,
+     HU_LO, HU_HI},
+    {"ct-lung", TF_RGB, N(ctlung_rgb), N(ctlung_alpha), ctlung_rgb, ctlung_alpha,
+     HU_LO, HU_HI},
     {"rainbow", TF_RGB, N(rainbow_rgb), N(ramp_alpha), rainbow_rgb,
-     ramp_alpha},
+     ramp_alpha, 0, 0},
     {"cool-warm", TF_DIVERGING, N(coolwarm_rgb), N(ramp_alpha), coolwarm_rgb,
-     ramp_alpha},
+     ramp_alpha, 0, 0},
 };
 
 /* ---- small helpers ---- */
@@ -301,7 +343,7 @@ int tf_parse(const char *spec, struct tf *tf)
     memset(tf, 0, sizeof *tf);
     if (!spec || !*spec)
         return bw_error(BW_EARG, "tf '': empty transfer function spec (a "
-                        "preset: grey, ct-bone, rainbow, cool-warm, or a "
+                        "preset: grey, ct-bone, ct-soft, ct-lung, rainbow, cool-warm, or a "
                         "ParaView JSON file)");
     for (int i = 0; i < N(presets); i++) {
         const struct preset *p = &presets[i];
@@ -312,6 +354,8 @@ int tf_parse(const char *spec, struct tf *tf)
         tf->n_rgb = p->n_rgb;
         tf->n_alpha = p->n_alpha;
         tf->is_preset = 1;
+        tf->hu_lo = p->hu_lo;
+        tf->hu_hi = p->hu_hi;
         tf->rgb = malloc((size_t)p->n_rgb * sizeof *tf->rgb);
         tf->alpha = malloc((size_t)p->n_alpha * sizeof *tf->alpha);
         if (!tf->rgb || !tf->alpha) {
@@ -325,8 +369,8 @@ int tf_parse(const char *spec, struct tf *tf)
     rc = bw_json_read(spec, &root, &open_errno);
     if (rc && open_errno)
         rc = bw_error(open_errno == ENOENT ? BW_EARG : BW_EIO,
-                      "tf '%s': not a preset (grey, ct-bone, rainbow, "
-                      "cool-warm) and cannot open file: %s", spec,
+                      "tf '%s': not a preset (grey, ct-bone, ct-soft, "
+                      "ct-lung, rainbow, cool-warm) and cannot open file: %s", spec,
                       strerror(open_errno));
     if (rc == 0)
         rc = tf_parse_json(spec, root, tf);
@@ -385,6 +429,41 @@ void tf_rescale(struct tf *tf, double lo, double hi)
         tf->rgb[i].x = remap(tf->rgb[i].x, olo, ohi, lo, hi);
     for (int i = 0; i < tf->n_alpha; i++)
         tf->alpha[i].x = remap(tf->alpha[i].x, olo, ohi, lo, hi);
+}
+
+int tf_window_parse(const char *spec, double window[2])
+{
+    char *end;
+    const char *comma;
+    double c, w;
+
+    if (spec == NULL || (comma = strchr(spec, ',')) == NULL)
+        return bw_error(BW_EARG, "--window: bad value '%s' (want CENTER,WIDTH in "
+                        "input units, e.g. 40,400)", spec ? spec : "");
+    errno = 0;
+    c = strtod(spec, &end);
+    if (end != comma || end == spec || errno != 0 || !isfinite(c))
+        return bw_error(BW_EARG, "--window: bad center in '%s' (want CENTER,WIDTH "
+                        "in input units, e.g. 40,400)", spec);
+    w = strtod(comma + 1, &end);
+    if (*end != '\0' || end == comma + 1 || errno != 0 || !isfinite(w) || !(w > 0) ||
+        !isfinite(c - w / 2) || !isfinite(c + w / 2) || !(c + w / 2 > c - w / 2))
+        return bw_error(BW_EARG, "--window: bad width in '%s' (want a finite "
+                        "WIDTH > 0: CENTER,WIDTH in input units, e.g. 40,400)", spec);
+    window[0] = c;
+    window[1] = w;
+    return 0;
+}
+
+void tf_fit(struct tf *tf, double data_lo, double data_hi, int rescale, int input_hu,
+            const double *window)
+{
+    if (window != NULL)
+        tf_rescale(tf, window[0] - window[1] / 2, window[0] + window[1] / 2);
+    else if (tf->is_preset && input_hu && tf->hu_hi > tf->hu_lo)
+        tf_rescale(tf, tf->hu_lo, tf->hu_hi);
+    else if (tf->is_preset || rescale)
+        tf_rescale(tf, data_lo, data_hi);
 }
 
 /* ---- colour spaces ---- */

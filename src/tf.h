@@ -31,9 +31,13 @@ struct tf {
     struct tf_rgb_point *rgb;       /* sorted by x */
     struct tf_alpha_point *alpha;   /* sorted by x */
     int is_preset;                  /* presets always fit the data range */
+    double hu_lo, hu_hi;            /* CT presets (ct-bone, ct-soft, ct-lung):
+                                       the Hounsfield units their points span
+                                       (-1024..3071); 0, 0 for the others */
 };
 
-/* Parses a preset name ("grey", "ct-bone", "rainbow", "cool-warm") or a
+/* Parses a preset name ("grey", "ct-bone", "ct-soft", "ct-lung", "rainbow",
+ * "cool-warm") or a
  * ParaView JSON export (array with one object: RGBPoints, Points, ColorSpace,
  * Name).  A file without Points gets a linear ramp 0..1 over its RGB range.
  * 0, or a negative BW_E* with a message naming the file, field, value. */
@@ -46,6 +50,19 @@ int tf_parse_json(const char *what, const struct cJSON *root, struct tf *tf);
 void tf_free(struct tf *tf);
 /* Linearly rescales every point so the TF spans [lo, hi]. */
 void tf_rescale(struct tf *tf, double lo, double hi);
+/* Fits the TF for drawing data whose value range is [data_lo, data_hi]
+ * (input units), in this order: with window = {center, width} (not NULL)
+ * the TF is rescaled to [center - width/2, center + width/2], whatever it
+ * is; a CT preset on input in Hounsfield units (input_hu: the store's input
+ * was int16) is put at its own HU (hu_lo..hu_hi); any other preset, or any
+ * TF when rescale is set, is fitted to the data range; a TF file is
+ * otherwise left in its own units. */
+void tf_fit(struct tf *tf, double data_lo, double data_hi, int rescale, int input_hu,
+            const double *window);
+/* Parses --window's "CENTER,WIDTH" (input units, WIDTH > 0, both finite)
+ * into window[0], window[1].  0, or -BW_EARG with a message naming
+ * --window and the value. */
+int tf_window_parse(const char *spec, double window[2]);
 /* The x range [lo, hi] spanned by the TF's points. */
 void tf_range(const struct tf *tf, double *lo, double *hi);
 /* Exact colour and opacity at x (input units), clamped at the ends, with

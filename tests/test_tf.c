@@ -196,8 +196,8 @@ static void test_presets(void **state)
     tf_free(&tf);
     assert_int_equal(tf_parse("nope", &tf), -BW_EARG);
     assert_string_equal(bw_errmsg(),
-                        "tf 'nope': not a preset (grey, ct-bone, rainbow, "
-                        "cool-warm) and cannot open file: No such file or "
+                        "tf 'nope': not a preset (grey, ct-bone, ct-soft, "
+                        "ct-lung, rainbow, cool-warm) and cannot open file: No such file or "
                         "directory");
     assert_null(tf.rgb);
 }
@@ -225,6 +225,86 @@ static void test_rescale(void **state)
     assert_true(lo == 5 && hi == 10);
     tf_free(&tf);
     tf_free(&ref);
+}
+
+/* tf_fit's order: a window wins, CT presets sit at their HU on int16 input
+ * and fit the data range otherwise, TF files keep their units unless
+ * rescaled. */
+static void test_fit_hu_and_window(void **state)
+{
+    static const char *const ct[] = {"ct-bone", "ct-soft", "ct-lung"};
+    double lo, hi, w[2];
+    struct tf tf;
+    (void)state;
+    for (int i = 0; i < 3; i++) {
+        assert_int_equal(tf_parse(ct[i], &tf), 0);
+        assert_true(tf.hu_lo == -1024 && tf.hu_hi == 3071);
+        tf_fit(&tf, -3000, 200, 0, 1, NULL);        /* int16: its HU */
+        tf_range(&tf, &lo, &hi);
+        assert_true(lo == -1024 && hi == 3071);
+        tf_fit(&tf, 0, 65535, 0, 0, NULL);          /* other data: the range */
+        tf_range(&tf, &lo, &hi);
+        assert_true(lo == 0 && hi == 65535);
+        w[0] = 40;
+        w[1] = 400;
+        tf_fit(&tf, 0, 65535, 0, 1, w);             /* a window wins */
+        tf_range(&tf, &lo, &hi);
+        assert_true(lo == -160 && hi == 240);
+        tf_free(&tf);
+    }
+    /* ct-soft: air clear, fat faint, soft tissue more opaque, bone most. */
+    {
+        double air[4], fat[4], soft[4], bone[4];
+        assert_int_equal(tf_parse("ct-soft", &tf), 0);
+        tf_fit(&tf, 0, 1, 0, 1, NULL);
+        tf_eval(&tf, -1000, air);
+        tf_eval(&tf, -100, fat);
+        tf_eval(&tf, 60, soft);
+        tf_eval(&tf, 700, bone);
+        assert_true(air[3] == 0 && fat[3] > 0 && soft[3] > fat[3] && bone[3] > soft[3]);
+        tf_free(&tf);
+    }
+    /* grey is no CT preset: int16 input still fits the range. */
+    assert_int_equal(tf_parse("grey", &tf), 0);
+    tf_fit(&tf, -500, 700, 0, 1, NULL);
+    tf_range(&tf, &lo, &hi);
+    assert_true(lo == -500 && hi == 700);
+    tf_free(&tf);
+    /* A file keeps its units unless rescaled or windowed. */
+    assert_int_equal(tf_parse("tests/data/paraview_tf.json", &tf), 0);
+    {
+        double l0, h0;
+        tf_range(&tf, &l0, &h0);
+        tf_fit(&tf, -500, 700, 0, 1, NULL);
+        tf_range(&tf, &lo, &hi);
+        assert_true(lo == l0 && hi == h0);
+        tf_fit(&tf, -500, 700, 1, 1, NULL);
+        tf_range(&tf, &lo, &hi);
+        assert_true(lo == -500 && hi == 700);
+    }
+    tf_free(&tf);
+}
+
+static void test_window_parse(void **state)
+{
+    static const struct { const char *s; int ok; double c, w; } cases[] = {
+        {"40,400", 1, 40, 400}, {"-600,1500", 1, -600, 1500}, {"0.5,1e-3", 1, 0.5, 1e-3},
+        {"40", 0, 0, 0}, {"40,", 0, 0, 0}, {",400", 0, 0, 0}, {"40,0", 0, 0, 0},
+        {"40,-1", 0, 0, 0}, {"40,400,1", 0, 0, 0}, {"nan,400", 0, 0, 0},
+        {"40,inf", 0, 0, 0}, {"1.7e308,1e308", 0, 0, 0}, {"", 0, 0, 0},
+    };
+    (void)state;
+    for (size_t i = 0; i < sizeof cases / sizeof cases[0]; i++) {
+        double w[2] = {0, 0};
+        int rc = tf_window_parse(cases[i].s, w);
+        if (cases[i].ok) {
+            assert_int_equal(rc, 0);
+            assert_true(w[0] == cases[i].c && w[1] == cases[i].w);
+        } else {
+            assert_int_equal(rc, -BW_EARG);
+            assert_non_null(strstr(bw_errmsg(), "--window: bad"));
+        }
+    }
 }
 
 /* sRGB value of CIE lightness L with a = b = 0, from the definitions:
@@ -815,6 +895,8 @@ int main(void)
         cmocka_unit_test(test_bare_object_and_ramp),
         cmocka_unit_test(test_presets),
         cmocka_unit_test(test_rescale),
+        cmocka_unit_test(test_fit_hu_and_window),
+        cmocka_unit_test(test_window_parse),
         cmocka_unit_test(test_colour_spaces),
         cmocka_unit_test(test_diverging_moreland),
         cmocka_unit_test(test_table_u16_window),

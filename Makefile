@@ -24,7 +24,7 @@ PACKAGES := gcc make pocl-opencl-icd ocl-icd-opencl-dev opencl-headers libopenmp
 # in these lists (or one every Debian system has).
 TEST_PACKAGES := mricron-data python3 time clang libclang-rt-14-dev \
                  chromium chromium-driver python3-selenium slurm-wlm munge \
-                 python3-matplotlib
+                 python3-matplotlib python3-pydicom dcm2niix
 # What `make perf` needs beyond PACKAGES: matplotlib for perf/plot.py's
 # charts (under /usr/bin/python3; tests/perf_quick.sh checks them too).
 PERF_PACKAGES := python3-matplotlib

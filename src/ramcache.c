@@ -12,10 +12,23 @@
  *   one malloc per entry:  [ struct entry | pad ][ payload: size bytes ]
  *                          <-- RAMCACHE_ENTRY_OVERHEAD -->
  *
+ *   spare --> entry --hnext--> entry --> NULL     evicted or dropped
+ *        entries kept for reuse, their payload size in node.size
+ *
+ * Reuse: an evicted or dropped entry goes to the spare list instead of
+ * back to malloc, and ramcache_alloc() takes a spare of the requested size
+ * before it mallocs.  A store's bricks all have one byte size, so once the
+ * budget has filled, a frame allocates nothing and the heap holds the same
+ * blocks from frame to frame (freeing and mallocing brick-sized blocks
+ * interleaved with other allocations fragments glibc's heap: anon RSS crept
+ * 4-10% over a 1000-frame soak).  Spares of another size are freed when
+ * their room is needed.
+ *
  * Invariants, asserted on entry to every function and checked in full by
  * ramcache_check():
  *   - an entry is on an eviction list exactly when its pin count is 0;
- *   - bytes = sum of all payload sizes <= budget;
+ *   - bytes = sum of all payload sizes; bytes + spare_bytes <= budget
+ *     (the spares' payloads count against the budget too);
  *   - the lists' bytes (the unpinned bytes) <= bytes;
  *   - entries = number of entries in the hash, the lists' count those
  *     unpinned.
@@ -52,6 +65,8 @@ struct ramcache {
     struct cachepol pol;
     size_t budget, bytes, peak_bytes;
     int64_t entries;
+    struct entry *spare;    /* reusable entries, chained by hnext */
+    size_t spare_bytes;     /* their payload bytes */
     uint64_t hits, misses, evictions;
 };
 
@@ -69,7 +84,7 @@ static struct entry *entry_of(struct cachepol_node *n)
 static void assert_sane(const struct ramcache *c)
 {
     assert(c != NULL);
-    assert(c->bytes <= c->budget);
+    assert(c->bytes <= c->budget && c->spare_bytes <= c->budget - c->bytes);
     assert(cachepol_unpinned_bytes(&c->pol) <= c->bytes);
     assert(c->peak_bytes >= c->bytes);
     assert(c->entries >= 0 && cachepol_unpinned_count(&c->pol) <= (size_t)c->entries);
@@ -106,14 +121,42 @@ static void hash_remove(struct ramcache *c, struct entry *e)
     *pp = e->hnext;
 }
 
-/* Unlinks e from the hash and the policy and frees it. */
-static void unlink_free(struct ramcache *c, struct entry *e)
+/* Unlinks e from the hash and the policy and keeps it on the spare list
+ * (its bytes move from bytes to spare_bytes: the sum stays within budget). */
+static void unlink_spare(struct ramcache *c, struct entry *e)
 {
     cachepol_remove(&c->pol, &e->node);
     hash_remove(c, e);
     c->bytes -= e->node.size;
     c->entries--;
+    e->hnext = c->spare;
+    c->spare = e;
+    c->spare_bytes += e->node.size;
+}
+
+/* Takes a spare of exactly size payload bytes off the list; NULL if none. */
+static struct entry *take_spare(struct ramcache *c, size_t size)
+{
+    for (struct entry **pp = &c->spare; *pp != NULL; pp = &(*pp)->hnext)
+        if ((*pp)->node.size == size) {
+            struct entry *e = *pp;
+            *pp = e->hnext;
+            c->spare_bytes -= size;
+            return e;
+        }
+    return NULL;
+}
+
+/* Frees one spare (the first); 0 when there was none. */
+static int free_spare(struct ramcache *c)
+{
+    struct entry *e = c->spare;
+    if (e == NULL)
+        return 0;
+    c->spare = e->hnext;
+    c->spare_bytes -= e->node.size;
     free(e);
+    return 1;
 }
 
 /* Doubles the bucket array; on no memory keeps the old one. */
@@ -171,6 +214,8 @@ void ramcache_destroy(struct ramcache *c)
             next = e->hnext;
             free(e);
         }
+    while (free_spare(c))
+        ;
     free(c->buckets);
     free(c);
 }
@@ -217,17 +262,28 @@ void *ramcache_alloc(struct ramcache *c, int64_t id, size_t size)
                  c->budget, pinned);
         return NULL;
     }
-    if (size > SIZE_MAX - RAMCACHE_ENTRY_OVERHEAD ||
-        (e = malloc(RAMCACHE_ENTRY_OVERHEAD + size)) == NULL) {
-        bw_error(BW_ENOMEM, "ramcache: brick %lld: no memory for %zu bytes",
+    if (size > SIZE_MAX - RAMCACHE_ENTRY_OVERHEAD) {
+        bw_error(BW_ENOMEM, "ramcache: brick %lld: %zu bytes is too large",
                  (long long)id, size);
         return NULL;
     }
-    while (c->bytes + size > c->budget) {
+    /* Room: a spare of this size is taken as it is; spares of other sizes
+     * are freed first, then victims evicted into the spare list (one of
+     * this size is taken at the next turn; one of another size freed),
+     * until the budget has room for a new block. */
+    while ((e = take_spare(c, size)) == NULL &&
+           c->bytes + c->spare_bytes + size > c->budget) {
+        if (free_spare(c))
+            continue;
         struct cachepol_node *v = cachepol_victim(&c->pol, NULL);
-        assert(v != NULL);
-        unlink_free(c, entry_of(v));
+        assert(v != NULL);   /* the pinned bytes were checked to leave room */
+        unlink_spare(c, entry_of(v));
         c->evictions++;
+    }
+    if (e == NULL && (e = malloc(RAMCACHE_ENTRY_OVERHEAD + size)) == NULL) {
+        bw_error(BW_ENOMEM, "ramcache: brick %lld: no memory for %zu bytes",
+                 (long long)id, size);
+        return NULL;
     }
     if ((size_t)c->entries >= c->nbuckets)
         grow(c);
@@ -262,7 +318,7 @@ void ramcache_drop(struct ramcache *c, int64_t id)
     assert_sane(c);
     e = find(c, id);
     if (e != NULL)
-        unlink_free(c, e);
+        unlink_spare(c, e);
 }
 
 int ramcache_contains(const struct ramcache *c, int64_t id)
@@ -312,6 +368,13 @@ int ramcache_check(const struct ramcache *c)
             }
             entries++;
         }
+    size_t spare_bytes = 0;
+    for (const struct entry *e = c->spare; e != NULL; e = e->hnext)
+        spare_bytes += e->node.size;
+    if (spare_bytes != c->spare_bytes || c->bytes + spare_bytes > c->budget)
+        return bw_error(BW_ERANGE, "ramcache: spares hold %zu bytes, %zu recorded, "
+                        "beside %zu bytes cached (budget %zu)", spare_bytes,
+                        c->spare_bytes, c->bytes, c->budget);
     if ((rc = cachepol_check(&c->pol, "ramcache")) < 0)
         return rc;
     if (unpinned != cachepol_unpinned_count(&c->pol) ||

@@ -19,7 +19,9 @@
  *
  * The budget bounds the sum of payload sizes only; each entry also costs
  * RAMCACHE_ENTRY_OVERHEAD bytes of header (one malloc holds both), not
- * counted.  Payloads are aligned for any type (max_align_t).  Not thread
+ * counted.  Evicted and dropped entries are kept (within the budget) and
+ * reused for the next allocation of the same size, so once the budget has
+ * filled with same-sized bricks the cache allocates nothing more.  Payloads are aligned for any type (max_align_t).  Not thread
  * safe: callers that share a cache between threads hold one lock around
  * every call.
  */
@@ -54,9 +56,9 @@ void *ramcache_get(struct ramcache *c, int64_t id);
 /* Allocates a pinned entry of size bytes for id (which must be absent),
  * evicting unpinned entries in the replacement order as needed.  Returns
  * the payload buffer to fill, or NULL when the budget cannot be met with
- * the pinned entries held (or no memory), or when id is already present; on
- * NULL the cache is left exactly as it was and the reason is recorded with
- * bw_error().  Counts neither a hit nor a miss.  The caller fills it and
+ * the pinned entries held, or when id is already present (the cache is then
+ * left exactly as it was), or on no memory (entries may have been evicted);
+ * the reason is recorded with bw_error().  Counts neither a hit nor a miss.  The caller fills it and
  * unpins it; an entry that was never filled must be dropped with
  * ramcache_drop(). */
 void *ramcache_alloc(struct ramcache *c, int64_t id, size_t size);
@@ -64,7 +66,7 @@ void *ramcache_alloc(struct ramcache *c, int64_t id, size_t size);
  * as used in the current frame and may be evicted.  An absent or unpinned
  * id is ignored. */
 void ramcache_unpin(struct ramcache *c, int64_t id);
-/* Removes id (pinned or not) and frees it; pointers to its payload become
+/* Removes id (pinned or not) and keeps its block for reuse; pointers to its payload become
  * invalid.  An absent id is ignored.  Not counted as an eviction. */
 void ramcache_drop(struct ramcache *c, int64_t id);
 /* 1 when id is present (no statistics, no change to the order). */

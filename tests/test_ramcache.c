@@ -901,6 +901,47 @@ static void test_many_entries(void **state)
     ramcache_destroy(c);
 }
 
+
+/* Once the budget is full of same-sized bricks, every further allocation
+ * reuses a block the cache already holds (no malloc: the heap stays as it
+ * is frame after frame), through evictions and drops, and a block of
+ * another size still fits after the spares of this size are given up. */
+static void test_blocks_reused(void **state)
+{
+    (void)state;
+    enum { N = 8, SZ = 1000 };
+    struct ramcache *c = ramcache_create(N * SZ);
+    assert_non_null(c);
+    void *held[N];
+    for (int i = 0; i < N; i++) {
+        held[i] = ramcache_alloc(c, i, SZ);
+        assert_non_null(held[i]);
+        memset(held[i], i, SZ);
+        ramcache_unpin(c, i);
+    }
+    for (int64_t id = N; id < 6 * N; id++) {
+        if (id % 5 == 0)
+            ramcache_drop(c, id - 1);
+        void *p = ramcache_alloc(c, id, SZ);
+        assert_non_null(p);
+        int known = 0;
+        for (int i = 0; i < N; i++)
+            known |= p == held[i];
+        if (!known)
+            fail_msg("brick %lld: a new block %p, not one of the first %d", (long long)id, p, N);
+        ramcache_unpin(c, id);
+        assert_int_equal(ramcache_check(c), 0);
+    }
+    struct ramcache_stats st;
+    ramcache_get_stats(c, &st);
+    assert_true(st.bytes <= N * SZ);
+    assert_non_null(ramcache_alloc(c, 1000, 3 * SZ));   /* spares are freed for it */
+    ramcache_get_stats(c, &st);
+    assert_true(st.bytes <= N * SZ && st.bytes >= 3 * SZ);
+    assert_int_equal(ramcache_check(c), 0);
+    ramcache_destroy(c);
+}
+
 int main(void)
 {
     const struct CMUnitTest tests[] = {
@@ -915,6 +956,7 @@ int main(void)
         cmocka_unit_test(test_double_pin),
         cmocka_unit_test(test_random_against_model),
         cmocka_unit_test(test_many_entries),
+        cmocka_unit_test(test_blocks_reused),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }

@@ -95,6 +95,7 @@ struct bwcl {
     cl_kernel kernel;
     enum bw_type voxel;
     int images, is_cpu;
+    cl_bool unified;            /* CL_DEVICE_HOST_UNIFIED_MEMORY */
     char name[256];
     size_t img_max[3];          /* CL_DEVICE_IMAGE3D_MAX_WIDTH/HEIGHT/DEPTH */
     size_t local[2];
@@ -281,6 +282,10 @@ static int query_device(struct bwcl *cl, cl_bool *img_support)
     if (err != CL_SUCCESS)
         return cl_fail("clGetDeviceInfo", "CL_DEVICE_TYPE", err);
     cl->is_cpu = (type & CL_DEVICE_TYPE_CPU) != 0;
+    err = clGetDeviceInfo(cl->device, CL_DEVICE_HOST_UNIFIED_MEMORY, sizeof cl->unified,
+                          &cl->unified, NULL);
+    if (err != CL_SUCCESS)
+        return cl_fail("clGetDeviceInfo", "CL_DEVICE_HOST_UNIFIED_MEMORY", err);
     err = clGetDeviceInfo(cl->device, CL_DEVICE_IMAGE_SUPPORT,
                           sizeof *img_support, img_support, NULL);
     if (err != CL_SUCCESS)
@@ -728,11 +733,12 @@ size_t bwcl__voxel_bytes(const struct bwcl *cl)
 }
 
 int bwcl__brick_upload(struct bwcl *cl, const int32_t dims[3],
-                       const void *payload, struct devbrick *b)
+                       const void *payload, void *host, struct devbrick *b)
 {
     char what[96];
     int64_t voxels = 1;
     b->mem = NULL;
+    b->host = NULL;
     for (int a = 0; a < 3; a++) {
         if (dims[a] < 1)
             return bw_error(BW_ERANGE, "brick dims %dx%dx%d: each must be >= 1",
@@ -753,15 +759,20 @@ int bwcl__brick_upload(struct bwcl *cl, const int32_t dims[3],
          * zero bytes after the payload (with CL_MEM_COPY_HOST_PTR, unlike a
          * write on the queue, the upload does not wait for queued
          * launches). */
-        unsigned char *padded = malloc(b->bytes + BWCL_BRICK_PAD);
+        unsigned char *padded = host ? host : malloc(b->bytes + BWCL_BRICK_PAD);
         if (!padded)
             return bw_error(BW_ENOMEM, "%s: no memory for the upload copy",
                             what);
         memcpy(padded, payload, b->bytes);
         memset(padded + b->bytes, 0, BWCL_BRICK_PAD);
-        b->mem = clCreateBuffer(cl->ctx, CL_MEM_READ_ONLY | CL_MEM_COPY_HOST_PTR,
+        /* On a device in host memory the buffer is the caller's block: no
+         * allocation per upload, inside the driver or here. */
+        cl_mem_flags where = host && cl->unified ? CL_MEM_USE_HOST_PTR : CL_MEM_COPY_HOST_PTR;
+        b->mem = clCreateBuffer(cl->ctx, CL_MEM_READ_ONLY | where,
                                 b->bytes + BWCL_BRICK_PAD, padded, &err);
-        free(padded);
+        if (!host)
+            free(padded);
+        b->host = host;
         if (err != CL_SUCCESS) {
             b->mem = NULL;
             return cl_fail("clCreateBuffer", what, err);
@@ -788,6 +799,21 @@ int bwcl__brick_upload(struct bwcl *cl, const int32_t dims[3],
         return cl_fail("clCreateImage", what, err);
     }
     return 0;
+}
+
+size_t bwcl__brick_host_bytes(const struct bwcl *cl, const int32_t dims[3])
+{
+    if (cl->images)
+        return 0;
+    size_t v = bwcl__voxel_bytes(cl);
+    for (int a = 0; a < 3; a++)
+        v *= dims[a] > 0 ? (size_t)dims[a] : 0;
+    return v + BWCL_BRICK_PAD;
+}
+
+int bwcl__brick_in_host(const struct bwcl *cl)
+{
+    return !cl->images && cl->unified;
 }
 
 void bwcl__brick_release(struct devbrick *b)

@@ -22,6 +22,8 @@ struct devbrick {
     cl_mem mem;
     int32_t dims[3];
     size_t bytes;
+    void *host;     /* the host block the buffer was made from (see
+                       bwcl__brick_upload), owned by the caller; or NULL */
 };
 
 /* Zero bytes stored after a buffer brick's payload: the packet kernel reads
@@ -44,13 +46,29 @@ int bwcl__packet_width(const struct bwcl *cl);
 /* Bytes per voxel of cl's voxel type (1 or 2). */
 size_t bwcl__voxel_bytes(const struct bwcl *cl);
 
+/* Bytes of host block a buffer brick of dims voxels is made from
+ * (payload + BWCL_BRICK_PAD, see bwcl__brick_upload); 0 with image bricks,
+ * which take none.  Blocks must be aligned to BWCL_HOST_ALIGN. */
+size_t bwcl__brick_host_bytes(const struct bwcl *cl, const int32_t dims[3]);
+/* 1 when buffer bricks live in their host blocks (a device sharing host
+ * memory, buffer bricks): the block is then the brick's device memory. */
+int bwcl__brick_in_host(const struct bwcl *cl);
+#define BWCL_HOST_ALIGN 4096
+
 /* Creates b's memory object from payload (dims voxels), copying it, so the
- * caller may free payload on return.  Dims must be >= 1 and within the
- * device's limits (and the voxel count within INT32_MAX: the kernel indexes
- * with int).  0, or -BW_ERANGE / -BW_ENOMEM / -BW_ECL with a message;
- * b->mem is NULL on failure. */
+ * caller may free payload on return.  Buffer bricks are copied (payload and
+ * the zero pad) into host, a block of bwcl__brick_host_bytes() bytes that
+ * the caller owns and reuses: on a device that shares host memory (a CPU)
+ * the buffer lives in that block (CL_MEM_USE_HOST_PTR: the block must then
+ * stay untouched until b is released and its launches have finished);
+ * elsewhere the device copies it and the block is free again on return.
+ * With host NULL (or image bricks) a temporary copy is malloced and freed.
+ * b->host = host.  Dims must be >= 1 and within the device's limits (and
+ * the voxel count within INT32_MAX: the kernel indexes with int).  0, or
+ * -BW_ERANGE / -BW_ENOMEM / -BW_ECL with a message; b->mem is NULL on
+ * failure. */
 int bwcl__brick_upload(struct bwcl *cl, const int32_t dims[3],
-                       const void *payload, struct devbrick *b);
+                       const void *payload, void *host, struct devbrick *b);
 
 /* Releases b's memory object (OpenCL keeps it alive until queued launches
  * that use it have finished: the device cache waits for those first, so

@@ -21,6 +21,13 @@
  *     released after the launches that use it finished (busy_until below);
  *   - count = the entries in the hash.
  *
+ * spare: evicted entries kept for reuse (chained by hnext), each with its
+ * host block (cl_internal.h: a buffer brick on a CPU device lives in it)
+ * and its memory object released.  A store's bricks have one size, so
+ * once the budget has filled an upload allocates nothing, here or in the
+ * driver: the heap holds the same blocks frame after frame.  Their payload
+ * bytes count against the budget: bytes + spare_bytes <= budget.
+ *
  * busy_until: when an entry is unpinned, the launches queued so far (all
  * that may use it, since the caller draws it only while it is pinned).  It
  * is idle once bwcl__launches_done(busy_until) says so.  Not thread safe.
@@ -32,6 +39,7 @@
 #include <assert.h>
 #include <stddef.h>
 #include <stdlib.h>
+#include <string.h>
 
 #define MIN_BUCKETS 64
 
@@ -39,8 +47,12 @@ struct entry {
     int64_t id;
     struct devbrick b;
     struct entry *hnext;            /* hash chain */
-    struct cachepol_node node;      /* node.size = b.bytes */
+    struct cachepol_node node;      /* node.size = charge */
+    size_t charge;                  /* budget bytes: b.bytes, or the whole
+                                       block (devcache_set_block) */
     uint64_t busy_until;            /* launches below this may use b */
+    void *block;                    /* host block of block_bytes, or NULL */
+    size_t block_bytes;
 };
 
 struct devcache {
@@ -51,6 +63,11 @@ struct devcache {
     struct cachepol pol;
     struct entry *last;             /* pinned; NULL when none */
     struct entry *recent;           /* the last one unpinned, while resident */
+    struct entry *spare;            /* see the file comment */
+    size_t spare_bytes;
+    size_t block;                   /* devcache_set_block(); 0: none */
+    void *staging;                  /* upload copy where the device copies */
+    size_t staging_bytes;
     struct devcache_stats st;
 };
 
@@ -63,10 +80,10 @@ static struct entry *entry_of(struct cachepol_node *n)
 static void assert_sane(const struct devcache *c)
 {
     assert(c != NULL);
-    assert(c->st.bytes <= c->st.budget);
+    assert(c->st.bytes <= c->st.budget && c->spare_bytes <= c->st.budget - c->st.bytes);
     assert(c->st.peak_bytes >= c->st.bytes);
     assert(cachepol_unpinned_count(&c->pol) + (c->last != NULL) == c->count);
-    assert(cachepol_unpinned_bytes(&c->pol) + (c->last ? c->last->b.bytes : 0) ==
+    assert(cachepol_unpinned_bytes(&c->pol) + (c->last ? c->last->charge : 0) ==
            c->st.bytes);
     assert(c->last == NULL || c->last->node.list == CACHEPOL_PINNED);
     assert(c->nbuckets >= MIN_BUCKETS && (c->nbuckets & (c->nbuckets - 1)) == 0);
@@ -133,11 +150,58 @@ static void evict(struct devcache *c, struct entry *e)
     cachepol_remove(&c->pol, &e->node);
     if (c->recent == e)
         c->recent = NULL;
-    c->st.bytes -= e->b.bytes;
+    c->st.bytes -= e->charge;
     c->st.evictions++;
     c->count--;
     bwcl__brick_release(&e->b);
+    e->hnext = c->spare;
+    c->spare = e;
+    c->spare_bytes += e->charge;
+}
+
+static void free_entry(struct entry *e)
+{
+    free(e->block);
     free(e);
+}
+
+/* Takes a spare charged bytes off the list; NULL if none. */
+static struct entry *take_spare(struct devcache *c, size_t bytes)
+{
+    for (struct entry **pp = &c->spare; *pp; pp = &(*pp)->hnext)
+        if ((*pp)->charge == bytes) {
+            struct entry *e = *pp;
+            *pp = e->hnext;
+            c->spare_bytes -= bytes;
+            return e;
+        }
+    return NULL;
+}
+
+/* Frees the first spare; 0 when there was none. */
+static int free_spare(struct devcache *c)
+{
+    struct entry *e = c->spare;
+    if (!e)
+        return 0;
+    c->spare = e->hnext;
+    c->spare_bytes -= e->charge;
+    free_entry(e);
+    return 1;
+}
+
+/* A new entry with a host block of block_bytes (none for 0); NULL. */
+static struct entry *new_entry(size_t block_bytes)
+{
+    struct entry *e = calloc(1, sizeof *e);
+    if (e && block_bytes > 0) {
+        if (posix_memalign(&e->block, BWCL_HOST_ALIGN, block_bytes) != 0) {
+            free(e);
+            return NULL;
+        }
+        e->block_bytes = block_bytes;
+    }
+    return e;
 }
 
 /* Evicts one brick: the first in the replacement order, passing over the
@@ -194,14 +258,25 @@ void devcache_destroy(struct devcache *c)
     if (!c)
         return;
     assert_sane(c);
+    /* queued launches may still read the host blocks */
+    bwcl_finish(c->cl);
     for (size_t i = 0; i < c->nbuckets; i++)
         for (struct entry *e = c->hash[i], *nx; e; e = nx) {
             nx = e->hnext;
             bwcl__brick_release(&e->b);
-            free(e);
+            free_entry(e);
         }
+    while (free_spare(c))
+        ;
+    free(c->staging);
     free(c->hash);
     free(c);
+}
+
+void devcache_set_block(struct devcache *c, size_t block)
+{
+    assert_sane(c);
+    c->block = block;
 }
 
 void devcache_frame_begin(struct devcache *c)
@@ -257,25 +332,57 @@ int devcache_get(struct devcache *c, int64_t id, const int32_t dims[3],
                         (long long)id, (unsigned long long)bytes,
                         c->st.budget);
 
-    e = calloc(1, sizeof *e);
-    if (!e)
-        return bw_error(BW_ENOMEM, "devcache_get: no memory for brick %lld",
-                        (long long)id);
     /* Room first, so that the new object never lives beside one that is
-     * already over the budget. */
-    while (c->st.bytes + bytes > c->st.budget) {
+     * already over the budget: a spare of this size is taken as it is;
+     * spares of other sizes are freed first, then victims evicted into the
+     * spare list. */
+    /* In host memory (a CPU device) each brick lives in its entry's block,
+     * a whole block of devcache_set_block() bytes when it fits one (and
+     * charged so); elsewhere the device copies from one staging block. */
+    int in_host = bwcl__brick_in_host(c->cl);
+    size_t charge = in_host && bytes <= c->block ? c->block : (size_t)bytes;
+    if (charge > c->st.budget)
+        return bw_error(BW_ENOMEM, "devcache_get: brick %lld needs a block of %zu bytes, "
+                        "more than the whole device cache budget of %zu bytes",
+                        (long long)id, charge, c->st.budget);
+    size_t block_bytes = in_host ? charge + BWCL_BRICK_PAD : 0;
+    while ((e = take_spare(c, charge)) == NULL &&
+           c->st.bytes + c->spare_bytes + charge > c->st.budget) {
+        if (free_spare(c))
+            continue;
         int rc = evict_one(c);
-        if (rc < 0) {
-            free(e);
+        if (rc < 0)
             return rc;
+    }
+    if (e && e->block_bytes != block_bytes) {
+        free_entry(e);
+        e = NULL;
+    }
+    if (!e && !(e = new_entry(block_bytes)))
+        return bw_error(BW_ENOMEM, "devcache_get: no memory for brick %lld (%zu bytes)",
+                        (long long)id, block_bytes);
+    void *host = e->block;
+    size_t stage = bwcl__brick_host_bytes(c->cl, dims);
+    if (!in_host && stage > 0) {
+        if (stage > c->staging_bytes) {
+            void *p = realloc(c->staging, stage);
+            if (!p) {
+                free_entry(e);
+                return bw_error(BW_ENOMEM, "devcache_get: no memory to stage brick %lld "
+                                "(%zu bytes)", (long long)id, stage);
+            }
+            c->staging = p;
+            c->staging_bytes = stage;
         }
+        host = c->staging;
     }
     double t0 = bw_now();
-    int rc = bwcl__brick_upload(c->cl, dims, payload, &e->b);
+    int rc = bwcl__brick_upload(c->cl, dims, payload, host, &e->b);
     if (rc < 0) {
-        free(e);
+        free_entry(e);
         return rc;
     }
+    e->charge = charge;
     c->st.upload_seconds += bw_now() - t0;
     c->st.bytes_uploaded += bytes;
     assert(e->b.bytes == bytes);
@@ -284,9 +391,9 @@ int devcache_get(struct devcache *c, int64_t id, const int32_t dims[3],
     size_t k = bucket(c, id);
     e->hnext = c->hash[k];
     c->hash[k] = e;
-    cachepol_add(&c->pol, &e->node, e->b.bytes);
+    cachepol_add(&c->pol, &e->node, e->charge);
     c->count++;
-    c->st.bytes += e->b.bytes;
+    c->st.bytes += e->charge;
     if (c->st.bytes > c->st.peak_bytes)
         c->st.peak_bytes = c->st.bytes;
     c->last = e;
@@ -314,25 +421,36 @@ int devcache_check(const struct devcache *c)
             if (lookup(c, e->id) != e)
                 return bw_error(BW_ERANGE, "devcache: brick %lld twice",
                                 (long long)e->id);
-            if (!e->b.mem || e->node.size != e->b.bytes)
+            if (!e->b.mem || e->node.size != e->charge || e->charge < e->b.bytes)
                 return bw_error(BW_ERANGE, "devcache: brick %lld: %s, %zu bytes "
-                                "counted for %zu", (long long)e->id,
+                                "counted for %zu charged, %zu payload", (long long)e->id,
                                 e->b.mem ? "resident" : "no memory object",
-                                e->node.size, e->b.bytes);
+                                e->node.size, e->charge, e->b.bytes);
             if ((e == c->last) != (e->node.list == CACHEPOL_PINNED))
                 return bw_error(BW_ERANGE, "devcache: brick %lld: %s but on "
                                 "eviction list %d", (long long)e->id,
                                 e == c->last ? "pinned" : "unpinned", e->node.list);
             if (e != c->last) {
                 unpinned++;
-                unpinned_bytes += e->b.bytes;
+                unpinned_bytes += e->charge;
             }
             count++;
-            bytes += e->b.bytes;
+            bytes += e->charge;
         }
     if (c->last && lookup(c, c->last->id) != c->last)
         return bw_error(BW_ERANGE, "devcache: the pinned brick %lld is not in "
                         "the hash", (long long)c->last->id);
+    size_t spare_bytes = 0;
+    for (const struct entry *e = c->spare; e; e = e->hnext) {
+        if (e->b.mem)
+            return bw_error(BW_ERANGE, "devcache: spare brick %lld still holds "
+                            "its memory object", (long long)e->id);
+        spare_bytes += e->charge;
+    }
+    if (spare_bytes != c->spare_bytes || c->st.bytes + spare_bytes > c->st.budget)
+        return bw_error(BW_ERANGE, "devcache: spares hold %zu bytes, %zu recorded, "
+                        "beside %zu resident (budget %zu)", spare_bytes,
+                        c->spare_bytes, c->st.bytes, c->st.budget);
     if ((rc = cachepol_check(&c->pol, "devcache")) < 0)
         return rc;
     if (unpinned != cachepol_unpinned_count(&c->pol) ||

@@ -29,9 +29,14 @@
  * when the launches that use it may still be queued or running it waits
  * for them before it releases the brick.  So the memory objects alive
  * never exceed the budget, and bytes / peak_bytes are what is really
- * allocated (payload bytes; a buffer's BWCL_BRICK_PAD bytes are not
- * counted).  The choice of victim never depends on timing, only the
- * waits do.
+ * allocated (payload bytes, or whole blocks, below; a buffer's
+ * BWCL_BRICK_PAD bytes are not counted).  The choice of victim never
+ * depends on timing, only the waits do.
+ *
+ * Memory is reused: an evicted brick's entry (and, on a device in host
+ * memory, its host block, which is the buffer's storage) is kept within
+ * the budget and taken by the next upload of the same size, so a frame
+ * whose budget has filled allocates nothing here or in the driver.
  */
 #ifndef DEVCACHE_H
 #define DEVCACHE_H
@@ -53,7 +58,13 @@ struct devcache_stats {
 
 /* NULL with message (no memory). */
 struct devcache *devcache_create(struct bwcl *cl, size_t budget);
-/* Releases every brick; accepts NULL.  The bwcl must still exist. */
+/* On a device in host memory, every later brick of at most block payload
+ * bytes takes (and is charged) a whole block of block bytes, so that one
+ * block fits any brick of the store: pass its largest brick.  No effect
+ * elsewhere (the budget counts payload bytes). */
+void devcache_set_block(struct devcache *c, size_t block);
+/* Releases every brick (after the queued launches finish); accepts NULL.
+ * The bwcl must still exist. */
 void devcache_destroy(struct devcache *c);
 /* Starts the next frame of the replacement order (see above): call it once
  * per rendered frame, before the frame's first brick.  Unpins the last

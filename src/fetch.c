@@ -66,6 +66,14 @@ struct fetcher *fetcher_create(struct store *s, size_t ram_budget,
         return NULL;
     }
     f->s = s;
+    /* one block size for every brick, so that blocks are reused for any */
+    size_t largest = 0;
+    for (int64_t i = 0; i < store_layout(s)->nbricks; i++) {
+        const struct store_brick *b = store_brick(s, i);
+        if (b && b->size > largest)
+            largest = (size_t)b->size;
+    }
+    ramcache_set_block(f->rc, largest);
     if (remote) {
         f->remote = *remote;
         f->has_remote = 1;

@@ -26,6 +26,8 @@ void lod_history_free(struct lod_history *h)
 void lod_cut_free(struct lod_cut *cut)
 {
     free(cut->nodes);
+    for (int k = 0; k < 5; k++)
+        free(cut->scratch[k]);
     memset(cut, 0, sizeof *cut);
 }
 
@@ -183,6 +185,24 @@ static void order_children(const struct oct_layout *lay, const struct view *v, i
 
 struct frame_stack { int64_t id; int32_t parent; };
 
+/* Scratch block k of cut, at least n bytes, zeroed when zero is set; its
+ * contents are kept when it grows.  NULL on no memory. */
+static void *scratch(struct lod_cut *c, int k, size_t n, int zero)
+{
+    if (n == 0)
+        n = 1;
+    if (n > c->scratch_cap[k]) {
+        void *p = realloc(c->scratch[k], n);
+        if (!p)
+            return NULL;
+        c->scratch[k] = p;
+        c->scratch_cap[k] = n;
+    }
+    if (zero)
+        memset(c->scratch[k], 0, n);
+    return c->scratch[k];
+}
+
 /* Per-rank bytes of the leaves; collapses the farthest collapsible nodes
  * until every rank fits the budget (lod.h).  masks: one bit per rank and
  * node, nw words per node. */
@@ -193,10 +213,10 @@ static int fit_budget(const struct store *s, const struct view *v, const struct 
     const struct lod_tiles *t = p->tiles;
     int nr = t->nranks, nw = (nr + 63) / 64, rc = 0;
     int vsize = (int)bw_type_size(store_meta(s)->type);
-    uint64_t *mask = calloc((size_t)c->n * (size_t)nw, sizeof *mask);
-    uint64_t *need = calloc((size_t)nr, sizeof *need);
-    double (*planes)[6][4] = malloc(sizeof *planes * (size_t)(t->ntiles ? t->ntiles : 1));
-    int64_t *cand = malloc(sizeof *cand * (size_t)(c->n + 1));
+    uint64_t *mask = scratch(c, 1, sizeof *mask * (size_t)c->n * (size_t)nw, 1);
+    uint64_t *need = scratch(c, 2, sizeof *need * (size_t)nr, 1);
+    double (*planes)[6][4] = scratch(c, 3, sizeof *planes * (size_t)(t->ntiles ? t->ntiles : 1), 0);
+    int64_t *cand = scratch(c, 4, sizeof *cand * (size_t)(c->n + 1), 0);
     if (!mask || !need || !planes || !cand) {
         rc = bw_error(BW_ENOMEM, "lod: no memory for the budget rule");
         goto out;
@@ -294,10 +314,6 @@ static int fit_budget(const struct store *s, const struct view *v, const struct 
     }
 #undef HAS
 out:
-    free(mask);
-    free(need);
-    free(planes);
-    free(cand);
     return rc;
 }
 
@@ -317,8 +333,10 @@ int lod_cut_build(const struct store *s, const struct view *v, const struct lod_
     double planes[6][4];
     cull_tile_frustum(lay, v, 0, 0, (double)v->canvas_w, (double)v->canvas_h, planes);
 
-    int64_t cap = 1024, top = 0;
-    struct frame_stack *st = malloc(sizeof *st * (size_t)cap);
+    int64_t cap = cut->scratch_cap[0] / sizeof(struct frame_stack), top = 0;
+    if (cap < 1024)
+        cap = 1024;
+    struct frame_stack *st = scratch(cut, 0, sizeof *st * (size_t)cap, 0);
     if (!st)
         return bw_error(BW_ENOMEM, "lod: no memory");
     int rc = 0;
@@ -361,7 +379,7 @@ int lod_cut_build(const struct store *s, const struct view *v, const struct lod_
         order_children(lay, v, kids, nk, ord);
         if (top + nk > cap) {
             cap = 2 * (top + nk);
-            struct frame_stack *q = realloc(st, sizeof *q * (size_t)cap);
+            struct frame_stack *q = scratch(cut, 0, sizeof *q * (size_t)cap, 0);
             if (!q) {
                 rc = bw_error(BW_ENOMEM, "lod: no memory");
                 break;
@@ -371,7 +389,6 @@ int lod_cut_build(const struct store *s, const struct view *v, const struct lod_
         for (int i = 0; i < nk; i++)
             st[top++] = (struct frame_stack){ord[i].id, (int32_t)(cut->n - 1)};
     }
-    free(st);
     if (rc == 0 && p->budget_bytes > 0 && T > 0 && p->tiles && p->tiles->ntiles > 0)
         rc = fit_budget(s, v, p, cut);
     if (rc < 0)

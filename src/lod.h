@@ -77,6 +77,10 @@ struct lod_cut {
     int64_t changes;          /* nodes whose refinement changed since the
                                  previous cut */
     uint64_t leaf_bytes_max;  /* most bytes of leaves any rank needs */
+    /* lod_cut_build's working memory, kept (grown, never shrunk) from cut
+     * to cut so that a steady view allocates nothing; lod_cut_free frees */
+    void *scratch[5];
+    size_t scratch_cap[5];
 };
 
 /* What a rank needs, for the budget rule: the canvas rectangles of every

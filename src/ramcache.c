@@ -21,8 +21,10 @@
  * budget has filled, a frame allocates nothing and the heap holds the same
  * blocks from frame to frame (freeing and mallocing brick-sized blocks
  * interleaved with other allocations fragments glibc's heap: anon RSS crept
- * 4-10% over a 1000-frame soak).  Spares of another size are freed when
- * their room is needed.
+ * 4-10% over a 1000-frame soak).  Bricks at a volume's edges are smaller:
+ * with ramcache_set_block() every brick up to the block size takes (and is
+ * charged) a whole block, so one spare fits any of them.  Spares of
+ * another size are freed when their room is needed.
  *
  * Invariants, asserted on entry to every function and checked in full by
  * ramcache_check():
@@ -65,6 +67,7 @@ struct ramcache {
     struct cachepol pol;
     size_t budget, bytes, peak_bytes;
     int64_t entries;
+    size_t block;           /* ramcache_set_block(); 0: exact sizes */
     struct entry *spare;    /* reusable entries, chained by hnext */
     size_t spare_bytes;     /* their payload bytes */
     uint64_t hits, misses, evictions;
@@ -220,6 +223,12 @@ void ramcache_destroy(struct ramcache *c)
     free(c);
 }
 
+void ramcache_set_block(struct ramcache *c, size_t block)
+{
+    assert_sane(c);
+    c->block = block;
+}
+
 void ramcache_frame_begin(struct ramcache *c)
 {
     assert_sane(c);
@@ -246,9 +255,11 @@ void *ramcache_get(struct ramcache *c, int64_t id)
 void *ramcache_alloc(struct ramcache *c, int64_t id, size_t size)
 {
     struct entry *e;
-    size_t pinned;
+    size_t pinned, want = size;
 
     assert_sane(c);
+    if (size <= c->block)
+        size = c->block;     /* the block's room is what it holds */
     if (find(c, id) != NULL) {
         bw_error(BW_EARG, "ramcache: brick %lld: already cached", (long long)id);
         return NULL;
@@ -257,8 +268,8 @@ void *ramcache_alloc(struct ramcache *c, int64_t id, size_t size)
      * evicted, so that a failure leaves the cache as it was. */
     pinned = c->bytes - cachepol_unpinned_bytes(&c->pol);
     if (size > c->budget - pinned) {
-        bw_error(BW_ENOMEM, "ramcache: brick %lld: %zu bytes do not fit the "
-                 "budget %zu with %zu bytes pinned", (long long)id, size,
+        bw_error(BW_ENOMEM, "ramcache: brick %lld: %zu bytes (in a block of %zu) do not "
+                 "fit the budget %zu with %zu bytes pinned", (long long)id, want, size,
                  c->budget, pinned);
         return NULL;
     }

@@ -47,6 +47,13 @@ struct ramcache_stats {
 struct ramcache *ramcache_create(size_t budget);
 void ramcache_destroy(struct ramcache *c);
 
+/* Every later allocation of at most block bytes takes a block of exactly
+ * block bytes, and the budget and the byte counts are charged block bytes
+ * for it (what it really holds), so that a spare block fits any brick and
+ * is reused for any of them: pass the store's largest brick.  0 (the
+ * default): each allocation is charged its own size and reuses only
+ * spares of that size. */
+void ramcache_set_block(struct ramcache *c, size_t block);
 /* Starts the next frame of the replacement order (see above): call it once
  * per rendered frame, before the frame's first brick.  Pins are kept. */
 void ramcache_frame_begin(struct ramcache *c);

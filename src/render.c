@@ -97,6 +97,14 @@ struct renderer *renderer_create(struct store *s, const struct render_opts *o,
     struct bwcl_opts co = {o->device, o->bricks, store_meta(s)->type};
     if (!(r->cl = bwcl_create(&co)) || !(r->dc = devcache_create(r->cl, o->device_mem)))
         goto fail;
+    /* one block size for every brick, so that blocks are reused for any */
+    size_t largest = 0;
+    for (int64_t i = 0; i < store_layout(s)->nbricks; i++) {
+        const struct store_brick *b = store_brick(s, i);
+        if (b && b->size > largest)
+            largest = (size_t)b->size;
+    }
+    devcache_set_block(r->dc, largest);
     return r;
 fail:
     renderer_destroy(r);

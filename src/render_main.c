@@ -382,7 +382,7 @@ struct job {
     int mosaic_w, mosaic_h;  /* the --mosaic picture (streamed: write_mosaic) */
     FILE *stats;             /* rank 0: the --stats file, a row per rank and pass */
     char *rows;              /* this rank's rows not yet gathered */
-    size_t rows_len;
+    size_t rows_len, rows_cap;
     struct stats_row last;   /* this rank's last row (for {"stats":true}) */
     double anon_peak;        /* highest RssAnon sampled in the pass */
     /* level of detail (--level not given) */
@@ -526,11 +526,15 @@ static int64_t pass_bricks(const struct lod_cut *c, int p)
 static int append_row(struct job *j, const char *row)
 {
     size_t n = strlen(row);
-    char *p = realloc(j->rows, j->rows_len + n + 1);
-    if (!p)
-        return bw_error(BW_ENOMEM, "no memory for stats");
-    memcpy(p + j->rows_len, row, n + 1);
-    j->rows = p;
+    if (j->rows_len + n + 1 > j->rows_cap) {   /* grown, never shrunk */
+        size_t cap = 2 * (j->rows_len + n + 1);
+        char *p = realloc(j->rows, cap);
+        if (!p)
+            return bw_error(BW_ENOMEM, "no memory for stats");
+        j->rows = p;
+        j->rows_cap = cap;
+    }
+    memcpy(j->rows + j->rows_len, row, n + 1);
     j->rows_len += n;
     return 0;
 }

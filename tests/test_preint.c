@@ -455,7 +455,7 @@ static float *device_tile(struct bwcl *cl, const struct scene *s, struct mode m)
     for (int k = 0; k < s->n; k++) {
         bw_brick_params p;
         params_for(s, &s->b[k], m, &p);
-        if (bwcl__brick_upload(cl, s->b[k].dims, s->b[k].vox, &db[k]) < 0 ||
+        if (bwcl__brick_upload(cl, s->b[k].dims, s->b[k].vox, NULL, &db[k]) < 0 ||
             bwcl_draw(cl, &db[k], &p) < 0)
             fail_msg("brick %d: %s", k, bw_errmsg());
     }
@@ -665,7 +665,7 @@ static void test_draw_checks(void **state)
     struct bwcl *cl = bwcl_create(&o);
     assert_non_null(cl);
     struct devbrick db;
-    assert_int_equal(bwcl__brick_upload(cl, s->b[0].dims, s->b[0].vox, &db), 0);
+    assert_int_equal(bwcl__brick_upload(cl, s->b[0].dims, s->b[0].vox, NULL, &db), 0);
     assert_int_equal(bwcl_set_tf(cl, &s->t1), 0);
     assert_int_equal(bwcl_tile_begin(cl, TW, TH), 0);
     bw_brick_params p;

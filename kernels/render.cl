@@ -75,6 +75,19 @@
 /* Highest sample index that stays an int. */
 #define BW_MAX_K 2147483520.0f
 
+/* The sample index of depth x (shared.h): ceil(x / dz) as an integer, exact
+ * where the float quotient is not (past 2^24): the quotient's floor plus
+ * the ceil of the remainder, which fma gives exactly.  The same x and dz
+ * give the same k in every brick.  For |x / dz| < BW_MAX_K.  One body for
+ * float and the packet's float16. */
+#define BW_DEFINE_KCEIL(NAME, F, I)                                         \
+    static inline I NAME(F x, float dz)                                     \
+    {                                                                       \
+        F q = floor(x / dz);                                                \
+        F r = fma(-q, (F)(dz), x);                                          \
+        return convert_##I(q) + convert_##I(ceil(r / dz));                  \
+    }
+
 /* bw_corrected_alpha(L, ratio) = -expm1(ratio * L), with expm1 written out
  * here: PoCL's library expm1 is an out-of-line scalar call that took half
  * the kernel's time (and rint() a branchy sequence).  x = k ln2 + r with
@@ -122,6 +135,7 @@ __constant sampler_t bw_sampler = CLK_NORMALIZED_COORDS_FALSE |
 #endif
 
 BW_DEFINE_ALPHA(bw_alpha, float, int)
+BW_DEFINE_KCEIL(bw_kceil, float, int)
 
 /* Narrows [*tin, *tout) to the ray's passage through the slab [lo, hi) of
  * one axis.  d == 0: the slab constrains nothing when the eye lies in it
@@ -184,8 +198,8 @@ static inline int bw_clip_exits(const bw_brick_params *p, float3 eye, float3 d,
     return 0;
 }
 
-/* The brick value (stored units) at depth t of the ray: u = u0 + t du in
- * voxel units, clamped to [0, dims-1] (um), trilinear.  Clamped to >= 0, so
+/* The brick value (stored units) at depth ref_t + s of the ray: u = u0 +
+ * s du in voxel units (the brick-local frame, shared.h), clamped to [0, dims-1] (um), trilinear.  Clamped to >= 0, so
  * truncation is floor; the cell corner is limited to cm = dims-2 so that
  * corner + 1 is in the brick, and an axis of one voxel has a zero step. */
 #if BW_USE_IMAGES
@@ -199,11 +213,11 @@ static inline float bw_voxel(BW_BRICK_ARG brick, int x, int y, int z)
 /* Below the first voxel centre (u < 0 on some axis: a coarse brick's LOD
  * region, see shared.h) the texture unit would clamp; there the value is
  * extrapolated by hand from the 8 voxels of the first cell. */
-static inline float bw_value(BW_BRICK_ARG brick, float t, float3 u0,
+static inline float bw_value(BW_BRICK_ARG brick, float s, float3 u0,
                              float3 du, float3 ulo, float3 um, int3 cm,
                              int3 o)
 {
-    float3 u = clamp(fma((float3)(t), du, u0), ulo, um);
+    float3 u = clamp(fma((float3)(s), du, u0), ulo, um);
     if (u.x >= 0.0f && u.y >= 0.0f && u.z >= 0.0f)
         return read_imagef(brick, bw_sampler, (float4)(u + 0.5f, 0.0f)).x *
                BW_VOXEL_MAX;
@@ -220,15 +234,15 @@ static inline float bw_value(BW_BRICK_ARG brick, float t, float3 u0,
     return mix(mix(v00, v10, f.y), mix(v01, v11, f.y), f.z) * BW_VOXEL_MAX;
 }
 #else
-static inline float bw_value(BW_BRICK_ARG brick, float t, float3 u0,
+static inline float bw_value(BW_BRICK_ARG brick, float s, float3 u0,
                              float3 du, float3 ulo, float3 um, int3 cm,
                              int sy, int sz, int ox, int oy, int oz)
 {
     /* u >= ulo >= -0.5: truncation gives cell 0 below the first centre and
      * a negative weight, i.e. linear extrapolation (see shared.h) */
-    float ux = clamp(fma(t, du.x, u0.x), ulo.x, um.x);
-    float uy = clamp(fma(t, du.y, u0.y), ulo.y, um.y);
-    float uz = clamp(fma(t, du.z, u0.z), ulo.z, um.z);
+    float ux = clamp(fma(s, du.x, u0.x), ulo.x, um.x);
+    float uy = clamp(fma(s, du.y, u0.y), ulo.y, um.y);
+    float uz = clamp(fma(s, du.z, u0.z), ulo.z, um.z);
     int ix = min((int)ux, cm.x), iy = min((int)uy, cm.y), iz = min((int)uz, cm.z);
     float fx = ux - (float)ix, fy = uy - (float)iy, fz = uz - (float)iz;
     __global const BW_VOXEL *q = brick + (ix + iy * sy + iz * sz);
@@ -309,7 +323,9 @@ __kernel void bw_render(__global float4 *tile, BW_BRICK_ARG brick,
         state[pix] = (float4)(-1.0f, 0.0f, 0.0f, 0.0f);
         return;
     }
-    int k0 = (int)kf0, k1 = (int)kf1;
+    int k0 = bw_kceil(tin - jit, p.dz);
+    int k1 = kf1 - kf0 == BW_MAX_SAMPLES ? k0 + (int)BW_MAX_SAMPLES
+                                         : max(bw_kceil(tout - jit, p.dz), k0);
     /* The first sample's length (shared.h): from the last sample of the
      * brick drawn just before on this ray, when this brick starts where
      * that one ended; that sample's value is the front of the first
@@ -323,12 +339,26 @@ __kernel void bw_render(__global float4 *tile, BW_BRICK_ARG brick,
                          : (float4)(adjacent ? tout : -1.0f, st.y, st.z, st.w);
 
     /* Per-ray constants, hoisted out of the loop.  The sample position in
-     * voxel units is (eye + t d - origin) * inv_voxel, evaluated as
-     * u0 + t du (one fma per axis); both forms are continuous in t, so
-     * bricks still agree on every value (rounding aside). */
-    float3 inv = (float3)(p.inv_voxel[0], p.inv_voxel[1], p.inv_voxel[2]);
-    float3 u0 = (eye - (float3)(p.origin[0], p.origin[1], p.origin[2])) * inv;
-    float3 du = d * inv;
+     * voxel units, (eye + t d - origin) * inv_voxel, in the brick-local
+     * frame (shared.h): u0 + s du, s = t - ref_t (one fma per axis); it is
+     * continuous in t, so bricks still agree on every value (rounding
+     * aside). */
+    float ci = cx - p.ref_cx, cj = cy - p.ref_cy;
+    float3 fex = (float3)(p.fex[0], p.fex[1], p.fex[2]);
+    float3 fey = (float3)(p.fey[0], p.fey[1], p.fey[2]);
+    float3 ffx = (float3)(p.ffx[0], p.ffx[1], p.ffx[2]);
+    float3 ffy = (float3)(p.ffy[0], p.ffy[1], p.ffy[2]);
+    float3 u0 = fma((float3)(cj), fey, fma((float3)(ci), fex,
+                    (float3)(p.fu0[0], p.fu0[1], p.fu0[2])));
+    float3 du = fma((float3)(cj), ffy, fma((float3)(ci), ffx,
+                    (float3)(p.fdu[0], p.fdu[1], p.fdu[2])));
+    int kref = p.ref_k;
+    if (p.probe) {   /* tests: a sample's position instead of drawing */
+        int kp = p.probe == 1 ? k0 : p.probe == 2 ? k0 + 1 : k1 - 1;
+        float3 u = fma((float3)((float)(kp - kref) * p.dz + jit), du, u0);
+        tile[pix] = (float4)(u, as_float(p.probe == 3 ? k1 : kp));
+        return;
+    }
     float3 um = (float3)((float)(p.dims[0] - 1), (float)(p.dims[1] - 1),
                          (float)(p.dims[2] - 1));
     float ratio = p.ratio_scale * length(d);
@@ -351,11 +381,14 @@ __kernel void bw_render(__global float4 *tile, BW_BRICK_ARG brick,
     int oz = p.dims[2] >= 2 ? sz : 0;
 #endif
 
+    /* the brick value at depth t, and at sample k (shared.h's s) */
 #if BW_USE_IMAGES
-#define BW_VALUE(t) bw_value(brick, (t), u0, du, ulo, um, cm, o)
+#define BW_VALUE_S(s) bw_value(brick, (s), u0, du, ulo, um, cm, o)
 #else
-#define BW_VALUE(t) bw_value(brick, (t), u0, du, ulo, um, cm, sy, sz, ox, oy, oz)
+#define BW_VALUE_S(s) bw_value(brick, (s), u0, du, ulo, um, cm, sy, sz, ox, oy, oz)
 #endif
+#define BW_VALUE(t) BW_VALUE_S((t) - p.ref_t)
+#define BW_SAMPLE(k) BW_VALUE_S((float)((k) - kref) * dz + jit)
     /* Pre-integration's first segment (shared.h) starts at the ray's front
      * node: the previous sample (value and depth in the state), or where
      * the ray starts -- here, or where the state says (a brick before that
@@ -372,9 +405,9 @@ __kernel void bw_render(__global float4 *tile, BW_BRICK_ARG brick,
      * fetched while sample k goes through the table and the compositing, so
      * the two dependency chains overlap.  The extra fetch past the last
      * sample reads inside the brick (u is clamped) and is dropped. */
-    float v = BW_VALUE((float)k0 * dz + jit);
+    float v = BW_SAMPLE(k0);
     for (int k = k0; k < k1; k++) {
-        float vn = BW_VALUE((float)(k + 1) * dz + jit);
+        float vn = BW_SAMPLE(k + 1);
         float x = clamp((v - tflo) * tfsc, 0.0f, tfmax);
         float4 ent;
         if (pre) {
@@ -455,6 +488,7 @@ typedef uint16 bw_vu;
 #define BW_VOXEL_MASK ((1u << BW_VOXEL_BITS) - 1u)
 
 BW_DEFINE_ALPHA(bw_alpha16, float16, int16)
+BW_DEFINE_KCEIL(bw_kceil16, float16, int16)
 
 /*
  * Gathers.  On AVX-512 the loads are vpgatherdd/vpgatherdq through the
@@ -732,16 +766,40 @@ __kernel void bw_render(__global float4 *tile, __global const BW_VOXEL *brick,
     kf1 = select(kf0 + BW_MAX_SAMPLES, kf1, kf1 - kf0 <= BW_MAX_SAMPLES);
     bw_vi big = live & (kf1 * (float)ks > BW_MAX_K);   /* k*ks must stay an int */
     live &= ~big;
-    bw_vi k0 = convert_int16(select((bw_vf)(0.0f), kf0, live));
-    bw_vi k1 = convert_int16(select((bw_vf)(0.0f), kf1, live));
+    bw_vi k0 = bw_kceil16(select((bw_vf)(0.0f), tin - jit, live), dz);
+    bw_vi k1 = select(bw_kceil16(select((bw_vf)(0.0f), tout - jit, live), dz),
+                      k0 + (int)BW_MAX_SAMPLES, kf1 - kf0 == BW_MAX_SAMPLES);
+    k1 = select((bw_vi)(0), max(k1, k0), live);
+    k0 = select((bw_vi)(0), k0, live);
 
-    /* Per-ray constants, as in the one-pixel kernel; u0 is the same for
-     * every lane. */
-    float ix0 = p.inv_voxel[0], iy0 = p.inv_voxel[1], iz0 = p.inv_voxel[2];
-    bw_vf u0x = (bw_vf)((p.eye[0] - p.origin[0]) * ix0);
-    bw_vf u0y = (bw_vf)((p.eye[1] - p.origin[1]) * iy0);
-    bw_vf u0z = (bw_vf)((p.eye[2] - p.origin[2]) * iz0);
-    bw_vf dux = dx * ix0, duy = dy * iy0, duz = dzv * iz0;
+    /* Per-ray constants, as in the one-pixel kernel (the brick-local
+     * frame of shared.h). */
+    bw_vf ci = cx - p.ref_cx, cj = cy - p.ref_cy;
+#define BW_FRAME16(a, u, du)                                                \
+    bw_vf u = fma(cj, (bw_vf)(p.fey[a]), fma(ci, (bw_vf)(p.fex[a]),         \
+                                             (bw_vf)(p.fu0[a])));           \
+    bw_vf du = fma(cj, (bw_vf)(p.ffy[a]), fma(ci, (bw_vf)(p.ffx[a]),        \
+                                              (bw_vf)(p.fdu[a])))
+    BW_FRAME16(0, u0x, dux);
+    BW_FRAME16(1, u0y, duy);
+    BW_FRAME16(2, u0z, duz);
+#undef BW_FRAME16
+    int kref = p.ref_k;
+    if (p.probe) {   /* tests: a sample's position instead of drawing */
+        bw_vi kp = p.probe == 1 ? k0 : p.probe == 2 ? k0 + 1 : k1 - 1;
+        bw_vf sp = convert_float16(kp - kref) * dz + jit;
+        float ua[3][BW_LANES];
+        int ka[BW_LANES];
+        vstore16(fma(sp, dux, u0x), 0, ua[0]);
+        vstore16(fma(sp, duy, u0y), 0, ua[1]);
+        vstore16(fma(sp, duz, u0z), 0, ua[2]);
+        vstore16(p.probe == 3 ? k1 : kp, 0, ka);
+        vstore16(live, 0, la);
+        for (int l = 0; l < BW_LANES; l++)
+            if (la[l])
+                tile[pa[l]] = (float4)(ua[0][l], ua[1][l], ua[2][l], as_float(ka[l]));
+        return;
+    }
     float umx = (float)(p.dims[0] - 1), umy = (float)(p.dims[1] - 1);
     float umz = (float)(p.dims[2] - 1);
     float ulx = p.u_lo[0], uly = p.u_lo[1], ulz = p.u_lo[2];
@@ -756,12 +814,13 @@ __kernel void bw_render(__global float4 *tile, __global const BW_VOXEL *brick,
     int oz = p.dims[2] >= 2 ? sz : 0;
     int pre = p.classify == BW_CLASSIFY_PRE, n1 = p.tf_n + 1;
 
-    /* The brick value at depth t of each lane (the one-pixel bw_value). */
-#define BW_VALUE16(t, v)                                                    \
+    /* The brick value at depth ref_t + s of each lane (the one-pixel
+     * bw_value). */
+#define BW_VALUE16(s, v)                                                    \
     do {                                                                    \
-        bw_vf ux = bw_clamp(fma((t), dux, u0x), ulx, umx);                  \
-        bw_vf uy = bw_clamp(fma((t), duy, u0y), uly, umy);                  \
-        bw_vf uz = bw_clamp(fma((t), duz, u0z), ulz, umz);                  \
+        bw_vf ux = bw_clamp(fma((s), dux, u0x), ulx, umx);                  \
+        bw_vf uy = bw_clamp(fma((s), duy, u0y), uly, umy);                  \
+        bw_vf uz = bw_clamp(fma((s), duz, u0z), ulz, umz);                  \
         bw_vi cx0 = min(convert_int16(ux), cmx);                            \
         bw_vi cy0 = min(convert_int16(uy), cmy);                            \
         bw_vi cz0 = min(convert_int16(uz), cmz);                            \
@@ -792,7 +851,7 @@ __kernel void bw_render(__global float4 *tile, __global const BW_VOXEL *brick,
     vstore16(tout, 0, toa);
     if (pre) {
         bw_vf vt;
-        BW_VALUE16(tin, vt);   /* where a ray starting here starts */
+        BW_VALUE16(tin - p.ref_t, vt);   /* where a ray starting here starts */
         vstore16(vt, 0, vta);
         vstore16(jit, 0, jia);
     }
@@ -847,9 +906,8 @@ __kernel void bw_render(__global float4 *tile, __global const BW_VOXEL *brick,
                 break;
             continue;
         }
-        bw_vf t = (float)k * dz + jit;
         bw_vf v;
-        BW_VALUE16(t, v);
+        BW_VALUE16((float)(k - kref) * dz + jit, v);
 
         bw_vf x = bw_clamp((v - tflo) * tfsc, 0.0f, tfmax);
         bw_vf er, eg, eb, eL;
@@ -883,7 +941,7 @@ __kernel void bw_render(__global float4 *tile, __global const BW_VOXEL *brick,
         fin &= live & (A < ert);
         if (bw_any(fin)) {
             bw_vf vb;
-            BW_VALUE16(tout, vb);
+            BW_VALUE16(tout - p.ref_t, vb);
             bw_vf er, eg, eb, eL;
             bw_preint16(tf, n1, bw_clamp((vp - tflo) * tfsc, 0.0f, tfmax),
                         bw_clamp((vb - tflo) * tfsc, 0.0f, tfmax), &er, &eg, &eb, &eL);

@@ -97,6 +97,32 @@ typedef float bw_f32;
  * (level sample k is finest sample k*kstride, shifted alike) and the length
  * rule is unchanged; the brick takes the k with k*dz + o in [t_in, t_out).
  * 0: no offset.
+ *
+ * Sample positions (the brick-local frame).  The voxel coordinates of the
+ * ray's point at depth t, u = (eye + t d - origin) * inv_voxel, are not
+ * evaluated from the volume corner or the eye: far from both (a 65536-voxel
+ * axis) a float there is off by thousandths of a voxel, and (float)k * dz
+ * is not even distinct for consecutive k past 2^24.  The host works out in
+ * double, per launch, the brick-local expansion of u around a reference ray
+ * (canvas point (ref_cx, ref_cy)) and a reference depth ref_t = ref_k * dz
+ * near the brick:
+ *   u = fu0 + ci fex + cj fey + s (fdu + ci ffx + cj ffy)
+ * with ci = cx - ref_cx, cj = cy - ref_cy (exact: canvas points are small
+ * integers plus halves) and s = t - ref_t; sample k has s = (k - ref_k) dz
+ * + o in integer and brick-sized arithmetic.  Every term is of the brick's
+ * size, so a sample's position is as exact as a float of the brick's size
+ * whatever the volume's size, the eye's distance or the sample index.  A
+ * depth that is not a sample (pre-integration's ray ends) uses s = t -
+ * ref_t, exact only to t's own rounding.  The sample index k of a depth x
+ * is ceil(x / dz) as an integer, found as floor(x/dz) plus the ceil of the
+ * fma remainder, so it is exact past 2^24 and monotone in x (the same x
+ * gives the same k in every brick, which keeps the partition of samples
+ * into bricks).  Written by bwcl_set_frame() (cl.h).
+ * probe (tests): 0 draws.  1, 2, 3 make the launch write, for every ray
+ * that reaches the brick, the position u (unclamped) of its first, second
+ * (first + 1) or last sample in the brick into the tile as (u, as_float(k)),
+ * k = that sample's index (for 3: the index after the last, k1); nothing is
+ * drawn.
  */
 typedef struct {
     bw_f32 eye[4], dir[4], right[4], up[4];
@@ -116,6 +142,10 @@ typedef struct {
     bw_i32 classify;
     bw_f32 jitter;
     bw_i32 outer;
+    bw_f32 fu0[4], fdu[4], fex[4], fey[4], ffx[4], ffy[4];
+    bw_f32 ref_cx, ref_cy, ref_t;
+    bw_i32 ref_k;
+    bw_i32 probe;
 } bw_brick_params;
 
 #define BW_MAX_CLIP 6

@@ -48,7 +48,7 @@
  * generated into build/gen/kernel_src.c by tools/embed.sh. */
 extern const char bw_kernel_src[];
 
-_Static_assert(sizeof(bw_brick_params) == 88 * 4,
+_Static_assert(sizeof(bw_brick_params) == 117 * 4,
                "bw_brick_params must hold 4-byte scalars only, no padding");
 
 /* The buffer kernel's variant (render.cl): on CPU devices one work item
@@ -628,6 +628,60 @@ int bwcl_tile_begin(struct bwcl *cl, int w, int h)
     return 0;
 }
 
+void bwcl_set_frame(bw_brick_params *p, const struct bwcl_camera *c,
+                    const double origin[3], const double voxel[3], double dz)
+{
+    /* The reference: the owner box's centre, its eye-space depth and the
+     * canvas pixel centre nearest its projection (the canvas centre when
+     * it lies behind the eye).  It depends on nothing but the brick and the
+     * view, so every tile and rank drawing the brick gets the same frame,
+     * and the same bits (ci, cj are exact: canvas points are integers plus
+     * halves, or multiples of a pixel step). */
+    double rel[3], z = 0, xr = 0, yr = 0, dd = 0;
+    for (int a = 0; a < 3; a++) {
+        rel[a] = 0.5 * ((double)p->owner_lo[a] + (double)p->owner_hi[a]) - c->eye[a];
+        z += rel[a] * c->dir[a];
+        xr += rel[a] * c->right[a];
+        yr += rel[a] * c->up[a];
+        dd += c->dir[a] * c->dir[a];
+    }
+    double rcx = c->ndc_ax / c->ndc_sx, rcy = c->ndc_ay / c->ndc_sy;
+    if (z > 0 && dd > 0) {
+        /* X = xr |dir|^2 / (z |right|^2) with right, up orthogonal to dir;
+         * |right| = |up| = 1 for every camera here, dir's length is kept */
+        rcx = (xr * dd / z + c->ndc_ax) / c->ndc_sx;
+        rcy = (c->ndc_ay - yr * dd / z) / c->ndc_sy;
+    }
+    const double lim = 4194304.0;   /* 2^22: canvas points stay exact */
+    rcx = floor(fmin(fmax(rcx, -lim), lim)) + 0.5;
+    rcy = floor(fmin(fmax(rcy, -lim), lim)) + 0.5;
+    if (!(rcx == rcx) || !(rcy == rcy))
+        rcx = rcy = 0.5;
+    double X = rcx * c->ndc_sx - c->ndc_ax;
+    double Y = c->ndc_ay - rcy * c->ndc_sy;
+    /* t is the eye-space depth: d . dir = |dir|^2 */
+    double tc = dd > 0 ? z / dd : 0;
+    double kr = dz > 0 && tc > 0 ? floor(tc / dz) : 0;
+    if (!(kr <= 1073741824.0))
+        kr = 1073741824.0;   /* the kernel's k - ref_k stays an int */
+    double T = kr * dz;
+    for (int a = 0; a < 3; a++) {
+        double d = c->dir[a] + X * c->right[a] + Y * c->up[a];
+        double fx = c->ndc_sx * c->right[a] / voxel[a];
+        double fy = -c->ndc_sy * c->up[a] / voxel[a];
+        p->fu0[a] = (float)((c->eye[a] - origin[a]) / voxel[a] + T * (d / voxel[a]));
+        p->fdu[a] = (float)(d / voxel[a]);
+        p->fex[a] = (float)(T * fx);
+        p->fey[a] = (float)(T * fy);
+        p->ffx[a] = (float)fx;
+        p->ffy[a] = (float)fy;
+    }
+    p->ref_cx = (float)rcx;
+    p->ref_cy = (float)rcy;
+    p->ref_t = (float)T;
+    p->ref_k = (bw_i32)kr;
+}
+
 int bwcl_draw(struct bwcl *cl, const struct devbrick *b,
               const bw_brick_params *p)
 {
@@ -669,6 +723,11 @@ int bwcl_draw(struct bwcl *cl, const struct devbrick *b,
     if (p->nclip < 0 || p->nclip > BW_MAX_CLIP || p->kstride < 0)
         return bw_error(BW_EARG, "bwcl_draw: params nclip %d (0..%d), kstride %d",
                         p->nclip, BW_MAX_CLIP, p->kstride);
+    if (p->fdu[0] == 0.0f && p->fdu[1] == 0.0f && p->fdu[2] == 0.0f)
+        return bw_error(BW_EARG, "bwcl_draw: params fdu (0, 0, 0): the "
+                        "brick-local frame was not set (bwcl_set_frame)");
+    if (p->probe < 0 || p->probe > 3)
+        return bw_error(BW_EARG, "bwcl_draw: params probe %d (0..3)", p->probe);
     for (int a = 0; a < 3; a++)
         if (p->dims[a] != b->dims[a])
             return bw_error(BW_EARG, "bwcl_draw: params dims %dx%dx%d but the "

@@ -35,6 +35,27 @@ const char *bwcl_device_name(const struct bwcl *cl);
 int bwcl_uses_images(const struct bwcl *cl);
 int bwcl_is_cpu(const struct bwcl *cl);
 
+/* The camera of a launch in double: eye, dir, right, up (world) and the
+ * canvas mapping of kernels/shared.h (X = cx * ndc_sx - ndc_ax, Y = ndc_ay
+ * - cy * ndc_sy). */
+struct bwcl_camera {
+    double eye[3], dir[3], right[3], up[3];
+    double ndc_sx, ndc_ax, ndc_sy, ndc_ay;
+};
+
+/* Sets p's brick-local sample frame (kernels/shared.h: fu0 .. ffy, ref_*)
+ * in double from camera c, the brick's voxel grid (origin = the centre of
+ * its voxel 0, voxel = voxel size per axis, world units) and the sample
+ * step dz of its lattice; the reference ray is the canvas pixel nearest
+ * the projection of the centre of p's owner box (owner_lo/hi must be set),
+ * the reference depth the lattice sample before that centre's depth.  It
+ * depends on the brick and the view only, so every tile, rectangle and rank
+ * gets the same frame for a brick.  Every launch needs it (bwcl_draw
+ * refuses a frame that was not set).  Pure arithmetic: no device, no
+ * failure. */
+void bwcl_set_frame(bw_brick_params *p, const struct bwcl_camera *c,
+                    const double origin[3], const double voxel[3], double dz);
+
 /* Uploads the TF table (replacing any previous one). */
 int bwcl_set_tf(struct bwcl *cl, const struct tf_table *t);
 /* Uploads the pre-integration table (tf.h; replacing any previous one),

@@ -345,6 +345,38 @@ static void set_stand_in_params(bw_brick_params *p, const struct renderer *r, in
     p->outer = outer_faces(r, lo, hi);
 }
 
+/* The brick-local sample frame (kernels/shared.h) of a launch drawing the
+ * voxels of brick data over p's rectangle, in double from the view: its
+ * grid and the step of its lattice as set_brick_params() gives them. */
+static void set_frame(bw_brick_params *p, const struct renderer *r, const struct view *v,
+                      int64_t data, int lod)
+{
+    const struct oct_layout *lay = store_layout(r->s);
+    int l;
+    int64_t g[3], v0[3], n[3];
+    double w[3], origin[3];
+    oct_brick_coords(lay, data, &l, g);
+    oct_brick_voxels(lay, l, g, v0, n);
+    oct_level_voxel_size(lay, l, w);
+    struct bwcl_camera c;
+    for (int a = 0; a < 3; a++) {
+        origin[a] = ((double)v0[a] + 0.5) * w[a];
+        c.eye[a] = v->eye[a];
+        c.dir[a] = v->dir[a];
+        c.right[a] = v->right[a];
+        c.up[a] = v->up[a];
+    }
+    double T = v->tan_half, A = v->aspect;
+    c.ndc_sx = 2.0 * A * T / (double)v->canvas_w;
+    c.ndc_ax = A * T;
+    c.ndc_sy = 2.0 * T / (double)v->canvas_h;
+    c.ndc_ay = T;
+    double dz = lod ? render_sample_step(lay, lay->nlevels - 1, r->o.sampling) *
+                          lod_level_stride(lay, l)
+                    : render_sample_step(lay, r->o.level, r->o.sampling);
+    bwcl_set_frame(p, &c, origin, w, dz);
+}
+
 /* Draws the bricks of r->list (front to back, each with its non-empty
  * rectangle r->rect on the tile, from keep_visible) into out. */
 static int draw_list(struct renderer *r, const struct view *v, int lod, int64_t x0, int64_t y0,
@@ -412,6 +444,7 @@ static int draw_list(struct renderer *r, const struct view *v, int lod, int64_t 
             const struct store_brick *sb = store_brick(r->s, id);
             st->dev_hit_bytes += sb ? (int64_t)sb->size : 0;
         }
+        set_frame(&p, r, v, data, lod);
         rc = devcache_get(r->dc, data, p.dims, payload, &db);
         if (payload)
             r->src.release(r->src.ctx, data);

@@ -263,6 +263,27 @@ static void params_base(bw_brick_params *p, const struct cam *c,
     p->rect_h = th;
 }
 
+/* The brick-local frame (shared.h) of the ray p's float camera fields
+ * define, as the host reference (ref_draw) evaluates it: the tests here
+ * adjust those fields directly, so the frame follows them, not the cam. */
+static void params_frame(bw_brick_params *p, const double origin[3],
+                         const double voxel[3])
+{
+    struct bwcl_camera fc;
+    for (int a = 0; a < 3; a++) {
+        fc.eye[a] = p->eye[a];
+        fc.dir[a] = p->dir[a];
+        fc.right[a] = p->right[a];
+        fc.up[a] = p->up[a];
+    }
+    fc.ndc_sx = p->ndc_sx;
+    fc.ndc_ax = p->ndc_ax;
+    fc.ndc_sy = p->ndc_sy;
+    fc.ndc_ay = p->ndc_ay;
+    bwcl_set_frame(p, &fc, origin, voxel, p->dz);
+}
+
+/* Brick b's fields; the launch fields (camera, dz, rectangle) must be final. */
 static void params_brick(bw_brick_params *p, const struct bset *s,
                          const struct hbrick *b)
 {
@@ -273,6 +294,7 @@ static void params_brick(bw_brick_params *p, const struct bset *s,
         p->inv_voxel[a] = (float)(1.0 / s->lay.spacing[a]);
         p->dims[a] = b->dims[a];
     }
+    params_frame(p, b->origin, s->lay.spacing);
 }
 
 /*
@@ -1707,6 +1729,249 @@ static void test_devcache_inflight_eviction(void **state)
 }
 
 /* ------------------------------------------------------------------ */
+/* Sample positions far from the volume corner                         */
+
+/*
+ * The kernel's probe mode (shared.h) reports the voxel position of a ray's
+ * first, second and last sample in a brick; here they are checked against
+ * float64 evaluations of the same camera ray, eye + k dz d, in bricks of
+ * layouts far too large to store (only the layout: the bricks' voxels are
+ * zeros).  Expected: every reported position within 1e-4 voxel of float64
+ * (brick-local arithmetic is good to about 1e-5 whatever the distance);
+ * the old form, (eye + (float)k dz d - origin) * inv_voxel in float from
+ * the world origin, is off by up to ~4e-3 voxel there, which the host
+ * emulation below prints and asserts, so the bound discriminates.  The
+ * first index is exact up to the rounding of the float entry depth
+ * (|t| 2^-24 / dz samples); consecutive samples are distinct (the second
+ * sample sits dz |d| / voxel past the first, within 1%, at --sampling
+ * 1000, where (float)k dz repeats values); neighbouring bricks along a ray
+ * split its samples exactly (the last index + 1 of one is the first index
+ * of the next).
+ */
+struct far_case {
+    const char *what;
+    int64_t dims[3];
+    double spacing[3];
+    int B;
+    double eye[3], at[3];
+    double tanx;
+    int far_axis;           /* bricks g and g - 1 along this axis */
+    double sampling;
+    int need_shared;        /* rays must cross from one brick to the other */
+};
+
+static double far_old_form(const bw_brick_params *p, const double d[3], int k, int a)
+{
+    float df[3];
+    for (int c = 0; c < 3; c++)
+        df[c] = (float)d[c];
+    float tt = (float)k * p->dz;
+    return (double)((p->eye[a] - p->origin[a]) * p->inv_voxel[a] + tt * (df[a] * p->inv_voxel[a]));
+}
+
+static void far_positions(struct bwcl *cl, const struct far_case *fc, double *worst_new,
+                          double *worst_old, int *compared)
+{
+    enum { W = 16, H = 16 };
+    struct oct_layout lay;
+    assert_int_equal(oct_layout_init(&lay, fc->dims, fc->spacing, fc->B), 0);
+    int lev = lay.nlevels - 1;
+    const struct oct_level *lv = &lay.level[lev];
+    struct cam c;
+    double vup[3] = {0.0, 0.0, 1.0};
+    if (fabs(fc->eye[0] - fc->at[0]) < 1e-9 && fabs(fc->eye[1] - fc->at[1]) < 1e-9)
+        vup[1] = 1.0, vup[2] = 0.0;
+    cam_look(&c, fc->eye, fc->at, vup, fc->tanx, W, H);
+    struct tf_table t = tf_const(4, 1.0f, 1.0f, 1.0f, -0.1f);
+    struct bwcl_camera bc;
+    for (int a = 0; a < 3; a++) {
+        bc.eye[a] = c.eye[a];
+        bc.dir[a] = c.dir[a];
+        bc.right[a] = c.right[a];
+        bc.up[a] = c.up[a];
+    }
+    bc.ndc_sx = 2.0 * c.tanx / W;
+    bc.ndc_ax = c.tanx;
+    bc.ndc_sy = 2.0 * c.tany / H;
+    bc.ndc_ay = c.tany;
+    double dz = fmin(fc->spacing[0], fmin(fc->spacing[1], fc->spacing[2])) / fc->sampling;
+    assert_int_equal(bwcl_set_tf(cl, &t), 0);
+
+    /* the far brick g (the one holding `at`) and its neighbour g - 1 along
+     * far_axis, nearer the eye */
+    int64_t g[2][3];
+    for (int a = 0; a < 3; a++) {
+        int64_t v = (int64_t)floor(fc->at[a] / fc->spacing[a] - 0.5);
+        g[1][a] = v / (fc->B - 1) < lv->nbricks[a] ? v / (fc->B - 1) : lv->nbricks[a] - 1;
+        g[0][a] = g[1][a] - (a == fc->far_axis);
+    }
+    int32_t kbeg[2][W * H], kend[2][W * H];
+    double tbeg[2][W * H], tend[2][W * H];
+    float *tile = tile_alloc(W, H);
+    for (int bi = 0; bi < 2; bi++) {
+        int64_t id = oct_brick_id(&lay, lev, g[bi]), v0[3], n[3];
+        double lo[3], hi[3], origin[3];
+        oct_brick_voxels(&lay, lev, g[bi], v0, n);
+        oct_owner_box(&lay, id, lo, hi);
+        bw_brick_params p;
+        struct look lk = {(float)dz, 1.0f, 0.999f};
+        params_base(&p, &c, &t, lk, 0, 0, W, H);
+        for (int a = 0; a < 3; a++) {
+            origin[a] = ((double)v0[a] + 0.5) * fc->spacing[a];
+            p.owner_lo[a] = (float)lo[a];
+            p.owner_hi[a] = (float)hi[a];
+            p.origin[a] = (float)origin[a];
+            p.inv_voxel[a] = (float)(1.0 / fc->spacing[a]);
+            p.dims[a] = (int32_t)n[a];
+        }
+        bwcl_set_frame(&p, &bc, origin, fc->spacing, dz);
+        size_t nvox = (size_t)(n[0] * n[1] * n[2]);
+        void *zeros = calloc(nvox, bwcl__voxel_bytes(cl));
+        assert_non_null(zeros);
+        struct devbrick db;
+        if (bwcl__brick_upload(cl, p.dims, zeros, &db) < 0)
+            fail_msg("upload: %s", bw_errmsg());
+        float first[W * H][3];
+        for (int probe = 1; probe <= 3; probe++) {
+            p.probe = probe;
+            assert_int_equal(bwcl_tile_begin(cl, W, H), 0);
+            if (bwcl_draw(cl, &db, &p) < 0)
+                fail_msg("bwcl_draw: %s", bw_errmsg());
+            assert_int_equal(bwcl_tile_read(cl, tile), 0);
+            for (int j = 0; j < H; j++)
+                for (int i = 0; i < W; i++) {
+                    int pix = j * W + i;
+                    const float *px = tile + 4 * pix;
+                    double X = (i + 0.5) * bc.ndc_sx - bc.ndc_ax;
+                    double Y = bc.ndc_ay - (j + 0.5) * bc.ndc_sy;
+                    double d[3], tin = 0, tout = INFINITY;
+                    for (int a = 0; a < 3; a++) {
+                        d[a] = c.dir[a] + X * c.right[a] + Y * c.up[a];
+                        double t1 = (lo[a] - c.eye[a]) / d[a], t2 = (hi[a] - c.eye[a]) / d[a];
+                        tin = fmax(tin, fmin(t1, t2));
+                        tout = fmin(tout, fmax(t1, t2));
+                    }
+                    int32_t k;
+                    memcpy(&k, &px[3], sizeof k);
+                    int reported = px[0] != 0.0f || px[1] != 0.0f || px[2] != 0.0f || k != 0;
+                    if (probe == 1)
+                        kbeg[bi][pix] = reported ? k : INT32_MIN;
+                    if (probe == 3)
+                        kend[bi][pix] = reported ? k : INT32_MIN;
+                    tbeg[bi][pix] = tin;
+                    tend[bi][pix] = tout;
+                    /* rays grazing an edge may fall either way in float */
+                    if (!(tout - tin > 4 * dz) || !reported)
+                        continue;
+                    double slack = 2.0 + ldexp(fabs(tout), -23) / dz;
+                    if (probe == 1)
+                        assert_true(fabs(k - ceil(tin / dz)) <= slack);
+                    if (probe == 3) {
+                        assert_true(fabs(k - ceil(tout / dz)) <= slack);
+                        k -= 1;
+                    }
+                    double err = 0, old = 0;
+                    for (int a = 0; a < 3; a++) {
+                        double want = (c.eye[a] + ((double)k * dz) * d[a] - origin[a]) /
+                                      fc->spacing[a];
+                        err = fmax(err, fabs(px[a] - want));
+                        old = fmax(old, fabs(far_old_form(&p, d, k, a) - want));
+                    }
+                    *worst_new = fmax(*worst_new, err);
+                    *worst_old = fmax(*worst_old, old);
+                    (*compared)++;
+                    if (err > 1e-4)
+                        fail_msg("%s brick %d probe %d pixel (%d, %d) k %d: off by %.3g voxel",
+                                 fc->what, bi, probe, i, j, k, err);
+                    if (probe == 1)
+                        memcpy(first[pix], px, sizeof first[pix]);
+                    if (probe == 2) {
+                        /* the second sample: dz d / voxel past the first */
+                        for (int a = 0; a < 3; a++) {
+                            double want = dz * d[a] / fc->spacing[a];
+                            double got = (double)px[a] - (double)first[pix][a];
+                            if (fabs(want) > 1e-2 * dz)
+                                assert_true(fabs(got - want) <= 0.01 * fabs(want) + 2e-6);
+                        }
+                    }
+                }
+        }
+        bwcl__brick_release(&db);
+        free(zeros);
+    }
+    /* the partition: where a ray leaves brick g - 1 through the face it
+     * shares with brick g (float64), g - 1's end index is g's first */
+    int shared = 0;
+    for (int pix = 0; pix < W * H; pix++)
+        for (int o = 0; o < 2; o++) {   /* o: the brick the ray leaves */
+            double tf = tend[o][pix];
+            if (kend[o][pix] == INT32_MIN || kbeg[1 - o][pix] == INT32_MIN ||
+                !(tbeg[o][pix] < tf) || !(fabs(tbeg[1 - o][pix] - tf) <= 1e-9 * tf))
+                continue;
+            if (kend[o][pix] != kbeg[1 - o][pix])
+                fail_msg("%s pixel %d: one brick ends before sample %d, the next starts at %d",
+                         fc->what, pix, kend[o][pix], kbeg[1 - o][pix]);
+            shared++;
+        }
+    print_message("%s: %d sample positions so far, %d rays cross both bricks\n", fc->what,
+                  *compared, shared);
+    if (fc->need_shared)
+        assert_true(shared > 0);
+    free(tile);
+    free(t.rgbl);
+}
+
+static void test_far_sample_positions(void **state)
+{
+    (void)state;
+    NEED_CL();
+    static const struct far_case cases[] = {
+        /* looking down the long axis from before the corner: t ~ 65500 */
+        {"65536x64x64 from x=-40", {65536, 64, 64}, {1, 1, 1}, 64,
+         {-40.0, 30.3, 47.9}, {65500.0, 33.0, 31.0}, 6e-4, 0, 1.0, 1},
+        {"65536x64x64 from x=-40, sampling 1000", {65536, 64, 64}, {1, 1, 1}, 64,
+         {-40.0, 30.3, 47.9}, {65500.0, 33.0, 31.0}, 6e-4, 0, 1000.0, 1},
+        /* the eye just outside the far face, looking back in */
+        {"65536x64x64 eye just outside x=65536", {65536, 64, 64}, {1, 1, 1}, 64,
+         {65536.001, 31.7, 20.3}, {65430.0, 33.1, 30.2}, 0.9, 0, 4.0, 1},
+        /* the eye inside a far brick */
+        {"65536x64x64 eye inside a far brick", {65536, 64, 64}, {1, 1, 1}, 64,
+         {65470.3, 20.2, 40.7}, {65530.0, 33.1, 30.2}, 0.8, 0, 2.0, 1},
+        /* the eye exactly on the face between bricks 1038 and 1039 */
+        {"65536x64x64 eye on a brick face", {65536, 64, 64}, {1, 1, 1}, 64,
+         {65457.5, 20.25, 40.5}, {65490.0, 33.1, 30.2}, 0.8, 0, 2.0, 0},
+        /* the whole layout of 34664 x 22043 x 23, far corner, t ~ 41000 */
+        {"34664x22043x23 far corner", {34664, 22043, 23}, {1, 1, 3.5}, 64,
+         {-30.0, -20.0, 160.0}, {34640.0, 22020.0, 40.0}, 1.2e-3, 0, 1.0, 1},
+        {"34664x22043x23 far corner, sampling 64", {34664, 22043, 23}, {1, 1, 3.5}, 64,
+         {-30.0, -20.0, 160.0}, {34640.0, 22020.0, 40.0}, 1.2e-3, 1, 64.0, 1},
+    };
+    struct bwcl *forms[3] = {ctx_for(BW_U16, 0), variant_ctx(BW_U16, 0, NULL),
+                             G.img_ok ? ctx_for(BW_U16, 1) : NULL};
+    static const char *names[3] = {"packet", "one-pixel buffer", "image"};
+    for (int f = 0; f < 3; f++) {
+        if (!forms[f])
+            continue;
+        double far_new = 0, far_old = 0;
+        int compared = 0;
+        for (size_t i = 0; i < sizeof cases / sizeof cases[0]; i++) {
+            double wn = 0, wo = 0;
+            far_positions(forms[f], &cases[i], &wn, &wo, &compared);
+            far_new = fmax(far_new, wn);
+            if (cases[i].eye[0] < 0)   /* the eye far from the far bricks */
+                far_old = fmax(far_old, wo);
+        }
+        print_message("%s kernel: %d sample positions, worst %.3g voxel from float64 "
+                      "(the world-coordinate float form: %.3g)\n",
+                      names[f], compared, far_new, far_old);
+        assert_true(compared > 500);
+        assert_true(far_new <= 1e-4);
+        assert_true(far_old > 1e-3);
+    }
+    bwcl_destroy(forms[1]);
+}
+
+/* ------------------------------------------------------------------ */
 
 static int setup(void **state)
 {
@@ -1771,6 +2036,7 @@ int main(void)
         cmocka_unit_test(test_one_voxel_volume),
         cmocka_unit_test(test_axis_ray_on_face),
         cmocka_unit_test(test_looking_away),
+        cmocka_unit_test(test_far_sample_positions),
         cmocka_unit_test(test_empty_rect),
         cmocka_unit_test(test_draw_checks),
         cmocka_unit_test(test_create_errors),

@@ -231,6 +231,20 @@ static void params_for(const struct scene *s, const struct hbrick *b, struct mod
     const double box[3] = {NX * SPACING[0], NY * SPACING[1], NZ * SPACING[2]};
     for (int a = 0; a < 3; a++)
         p->outer |= (b->lo[a] <= 0 ? 1 : 0) << (2 * a) | (b->hi[a] >= box[a] ? 2 : 0) << (2 * a);
+    /* the brick-local frame (shared.h) of the float ray the host reference
+     * evaluates */
+    struct bwcl_camera fc;
+    for (int a = 0; a < 3; a++) {
+        fc.eye[a] = p->eye[a];
+        fc.dir[a] = p->dir[a];
+        fc.right[a] = p->right[a];
+        fc.up[a] = p->up[a];
+    }
+    fc.ndc_sx = p->ndc_sx;
+    fc.ndc_ax = p->ndc_ax;
+    fc.ndc_sy = p->ndc_sy;
+    fc.ndc_ay = p->ndc_ay;
+    bwcl_set_frame(p, &fc, b->origin, SPACING, p->dz);
 }
 
 /* ------------------------------------------------------------------ */

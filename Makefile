@@ -26,8 +26,10 @@ TEST_PACKAGES := mricron-data python3 time clang libclang-rt-14-dev \
                  chromium chromium-driver python3-selenium slurm-wlm munge \
                  python3-matplotlib python3-pydicom dcm2niix
 # What `make perf` needs beyond PACKAGES: matplotlib for perf/plot.py's
-# charts (under /usr/bin/python3; tests/perf_quick.sh checks them too).
-PERF_PACKAGES := python3-matplotlib
+# charts (under /usr/bin/python3; tests/perf_quick.sh checks them too);
+# ParaView 5.11's pvbatch with its Python modules, under Xvfb, for
+# perf/paraview.sh's point on the speed/accuracy chart (make perf only).
+PERF_PACKAGES := python3-matplotlib paraview python3-paraview xvfb
 
 ifeq ($(SANITIZE),)
 BUILD    := $(BUILD_DIR)
@@ -145,14 +147,17 @@ run: all
 # perf/paraview.sh when pvbatch exists), then the charts.  Each script also
 # runs alone, and with QUICK=1 in seconds (tests/perf_quick.sh).  The long
 # ones (perf/big.sh, perf/soak.sh, perf/outofcore.sh) run by name only.
+# Each goes through perf/timed.sh: perf/results/perf_times.csv keeps how
+# long it took (the whole must stay under 30 minutes on the 2-core VM).
 perf: all perf-deps $(BUILD)/perf/raymarch $(BUILD)/perf/model_probe $(BUILD)/perf/mpi_bw
-	BUILD=$(BUILD) sh perf/prep.sh
-	BUILD=$(BUILD) sh perf/render.sh
-	BUILD=$(BUILD) sh perf/scale.sh
-	BUILD=$(BUILD) sh perf/lod.sh
-	BUILD=$(BUILD) sh perf/study.sh
-	BUILD=$(BUILD) sh perf/model.sh
-	/usr/bin/python3 perf/plot.py
+	rm -f perf/results/perf_times.csv
+	BUILD=$(BUILD) sh perf/timed.sh prep sh perf/prep.sh
+	BUILD=$(BUILD) sh perf/timed.sh render sh perf/render.sh
+	BUILD=$(BUILD) sh perf/timed.sh scale sh perf/scale.sh
+	BUILD=$(BUILD) sh perf/timed.sh lod sh perf/lod.sh
+	BUILD=$(BUILD) sh perf/timed.sh study sh perf/study.sh
+	BUILD=$(BUILD) sh perf/timed.sh model sh perf/model.sh
+	sh perf/timed.sh plot /usr/bin/python3 perf/plot.py
 
 # Fuzzing (tests/fuzz/): one libFuzzer harness per parser, built by clang
 # under ASan+UBSan from the parsers' own sources (not the gcc library), into

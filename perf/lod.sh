@@ -1,6 +1,7 @@
 #!/bin/sh
 # perf/lod.sh - level of detail and live steering, measured.
-#   1. The 1024^3 16-bit gradient store (the thesis's test data, as in
+#   1. The N^3 16-bit gradient store (LOD_N, default 512 so that make perf
+#      stays under 30 minutes; 1024 is the thesis's test data, as in
 #      perf/scale.sh) on a 1 MP desktop view, the 2x2 wall (1 rank) and
 #      LambdaVision (55 tiles of 1600x1200, 4 ranks), for --lod-error T in
 #      {0, 0.5, 1, 2, 4, 8}: the warm frame's time, the cold frame's bricks
@@ -13,7 +14,7 @@
 #      write to its answer (every rank has stopped the pass by then).
 #   2. Steering latency: from an orbit command written on the control
 #      channel to pass 0 of the new picture complete on every rank (the
-#      stats answer that reports it), 50 commands, the 2x2 wall, 1 and 4
+#      stats answer that reports it), LOD_COMMANDS (default 20) commands, the 2x2 wall, 1 and 4
 #      ranks.  CSV: perf/results/lod_latency.csv (one row per command and
 #      run) and a median line per run in lod.csv.
 # QUICK=1: a 128^3 store, T in {0, 2}, no reference, 5 commands (seconds;
@@ -27,7 +28,7 @@ if [ "$QUICK" = 1 ]; then
   out=$WORK/lod.csv; lat=$WORK/lod_latency.csv
   trap 'rm -rf "$WORK"' EXIT
 else
-  N=${LOD_N:-1024}; TS=${LOD_TS:-0 0.5 1 2 4 8}; NCMD=${LOD_COMMANDS:-50}; REF=${LOD_REF:-1}
+  N=${LOD_N:-512}; TS=${LOD_TS:-0 0.5 1 2 4 8}; NCMD=${LOD_COMMANDS:-20}; REF=${LOD_REF:-1}
   LV=${LOD_LAMBDAVISION:-1}; WORK=${LOD_WORK:-/tmp/brickwall-perf-lod}
   mkdir -p perf/results
   out=perf/results/lod.csv; lat=perf/results/lod_latency.csv

@@ -1,7 +1,7 @@
 #!/bin/sh
 # perf/prep.sh - preprocessing throughput against the I/O baseline.
 #
-# For each size N (PERF_SIZES, default "256 512 1024") a 16-bit gradient
+# For each size N (PERF_SIZES, default "256 512"; 1024 adds ~5 min) a 16-bit gradient
 # volume is written as a raw file (the thesis's test data), then prepped with
 # bricks 32/64/128/256 (PERF_BRICKS).  The baseline is what prep cannot beat:
 # reading the same input (cat > /dev/null) plus writing the same number of
@@ -19,7 +19,7 @@ if [ "${QUICK:-0}" = 1 ]; then
   WORK=$(mktemp -d /tmp/bw_prep_quick_XXXXXX); trap 'rm -rf "$WORK"' EXIT
   outdir=${QUICK_DIR:-$(mktemp -d /tmp/bw_prep_quick_out_XXXXXX)}
 else
-  SIZES=${PERF_SIZES:-256 512 1024}
+  SIZES=${PERF_SIZES:-256 512}
   BRICKS=${PERF_BRICKS:-32 64 128 256}
   REPEAT=${PERF_REPEAT:-3}
   WORK=${PERF_WORK:-/tmp/brickwall-perf-prep}

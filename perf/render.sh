@@ -6,7 +6,8 @@
 # deps: optional pvbatch -- probed; without it the comparison is skipped
 #
 # Volumes RENDER_SIZES (default "256 512") of the 16-bit demo scene, images
-# RENDER_IMAGES (default "1024 2048": 1 and 4 MP, square), bricks
+# RENDER_IMAGES (default "512 1024": 0.26 and 1 MP, square; 2048 adds
+# 40-50 s a frame with image bricks), bricks
 # RENDER_BRICKS (default "32 64 128"), device bricks buffer and image.  Each
 # run renders frames 1 and 2 of a 1-degree orbit (frame 0 is the warm-up:
 # PoCL's first launch compiles) with early termination and empty-space
@@ -25,7 +26,7 @@ if [ "${QUICK:-0}" = 1 ]; then
   outdir=${QUICK_DIR:-$(mktemp -d /tmp/bw_render_quick_out_XXXXXX)}
 else
   SIZES=${RENDER_SIZES:-256 512}
-  IMAGES=${RENDER_IMAGES:-1024 2048}
+  IMAGES=${RENDER_IMAGES:-512 1024}
   BRICKS=${RENDER_BRICKS:-32 64 128}
   MODES=${RENDER_MODES:-buffer image}
   WORK=${RENDER_WORK:-/tmp/brickwall-perf-render}

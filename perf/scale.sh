@@ -4,11 +4,12 @@
 #      of 1 MP to 105 MP, bricks 32/64/128, small RAM budgets;
 #   2. image coherence: an orbit of 2-degree steps, bytes fetched per frame
 #      after the first as a fraction of the first frame's;
-#   3. the thesis's worst case: the 1024^3 store at full resolution on
+#   3. the thesis's worst case: the N^3 store at full resolution on
 #      lambdavision (55 tiles, 105 MP) with 4 ranks, per-stage totals.
-# The store is the thesis's test data: a 1024^3 16-bit gradient (2 GiB at
-# full resolution).  On a 2-core machine the pixels are the cost, so each
-# wall draws the level whose voxels roughly match its pixels (LEVEL_* knobs)
+# The store is the thesis's test data, a 16-bit gradient, at N = SCALE_N
+# (default 512, 256 MiB at full resolution, so that make perf stays under
+# 30 minutes; SCALE_N=1024 is the thesis's 2 GiB, several times longer).
+# On a 2-core machine the pixels are the cost, so each wall draws the level whose voxels roughly match its pixels (LEVEL_* knobs)
 # and the RAM/device budgets are small to force traffic.  CSV rows go to
 # perf/results/scale.csv (one row per configuration, per-rank values are
 # medians over ranks of the per-frame means; bytes are the first, cold frame's)
@@ -26,7 +27,7 @@ if [ "${QUICK:-0}" = 1 ]; then
   WORK=$(mktemp -d /tmp/bw_scale_quick_XXXXXX); trap 'rm -rf "$WORK"' EXIT
   res=${QUICK_DIR:-$(mktemp -d /tmp/bw_scale_quick_out_XXXXXX)}
 else
-  N=${SCALE_N:-1024}
+  N=${SCALE_N:-512}
   BRICKS=${SCALE_BRICKS:-32 64 128}
   RANKS=${SCALE_RANKS:-1 2 4 8}
   WALLS=${SCALE_WALLS:-4mp lambdatable}
@@ -55,8 +56,15 @@ wall_mp() { case $1 in 1mp) echo 1.0;; 4mp) echo 4.2;; lambdatable) echo 24.6;; 
 # of the traffic experiment are 4 MP and LambdaTable (SCALE_WALLS), the
 # 105 MP LambdaVision is the worst-case run; levels of 4 MB or less are
 # replicated and need no traffic, so each wall draws a sharded level.
-level_for() { eval "l=\${LEVEL_$1:-}"; if [ -n "$l" ]; then echo "$l"; return; fi
-  case $1 in 1mp) echo -1;; 4mp) echo -1;; lambdatable) echo -2;; lambdavision) echo -2;; q) echo -1;; esac; }
+# The defaults are for N = 1024; a smaller N draws as many levels fewer
+# below the finest (the same voxels a pixel, the same sharded levels).
+LSHIFT=$(awk -v n="$N" 'BEGIN { s = 0; while (n < 1024 && s < 8) { n *= 2; s++ } print s }')
+[ "${QUICK:-0}" = 1 ] && LSHIFT=0   # the quick walls' own levels
+# level_for WALL LEVELS: the level index drawn on WALL.
+level_for() { eval "l=\${LEVEL_$1:-}"
+  if [ -n "$l" ]; then [ "$l" -lt 0 ] && l=$(($2 - 1 + l)); echo "$l"; return; fi
+  case $1 in 1mp|4mp|q) l=-1;; lambdatable|lambdavision) l=-2;; esac
+  l=$((l + LSHIFT)); [ "$l" -gt 0 ] && l=0; echo $(($2 - 1 + l)); }
 
 for b in $BRICKS $([ "${QUICK:-0}" = 1 ] || echo 64); do
   [ -f "$WORK/g$b/index.bwi" ] || "$BUILD/brickwall-prep" --synthetic gradient:$N --brick $b --shards 8 -o "$WORK/g$b" --force --quiet
@@ -76,7 +84,7 @@ echo "experiment,store_brick,wall,megapixels,level,ranks,frames,frame_s,per_rank
 for b in $BRICKS; do
   L=$(levels_of "$WORK/g$b")
   for w in $WALLS; do
-    lv=$(level_for "$w"); [ "$lv" -lt 0 ] && lv=$((L - 1 + lv))
+    lv=$(level_for "$w" "$L")
     for np in $RANKS; do
       st=$res/scale/traffic_b${b}_${w}_np${np}.csv
       sh tools/mpirun.sh "$np" "$BUILD/brickwall-render" --store "$WORK/g$b" --wall "$(wall_spec "$w")" \
@@ -95,7 +103,7 @@ done
 CF=${COHERENCE_FRAMES:-10}
 echo "frame,bytes,fraction_of_first" > "$res/coherence.csv"
 st=$res/scale/coherence.csv
-if [ "${QUICK:-0}" = 1 ]; then G=$WORK/g32; CW=$WORK/q.json; CL=-1; else G=$WORK/g64; CW=$WORK/4mp.json; CL=-3; fi
+if [ "${QUICK:-0}" = 1 ]; then G=$WORK/g32; CW=$WORK/q.json; CL=-1; else G=$WORK/g64; CW=$WORK/4mp.json; CL=$((LSHIFT - 3)); fi
 L=$(levels_of "$G")
 sh tools/mpirun.sh 4 "$BUILD/brickwall-render" --store "$G" --wall "$CW" \
   --camera orbit:azimuth=30,elevation=20 --frames 180 --tf rainbow --level $((L + CL)) \

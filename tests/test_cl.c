@@ -1829,7 +1829,7 @@ static void far_positions(struct bwcl *cl, const struct far_case *fc, double *wo
         void *zeros = calloc(nvox, bwcl__voxel_bytes(cl));
         assert_non_null(zeros);
         struct devbrick db;
-        if (bwcl__brick_upload(cl, p.dims, zeros, &db) < 0)
+        if (bwcl__brick_upload(cl, p.dims, zeros, NULL, &db) < 0)
             fail_msg("upload: %s", bw_errmsg());
         float first[W * H][3];
         for (int probe = 1; probe <= 3; probe++) {

@@ -66,6 +66,8 @@ int scene_mkdir_p(const char *dir)
 
 void scene_free(struct scene *sc)
 {
-    if (sc)
+    if (sc) {
         tf_free(&sc->tf);
+        wall_free(&sc->wall);
+    }
 }

@@ -745,8 +745,8 @@ static void test_tile_geometry(void **state)
     (void)state;
     static const double c0[3] = {0.1, 0.2, 0.9}, c1[3] = {1.0, 0.6, 0.1};
     struct test_tf t;
-    struct wall w2 = {"test", 2, 2, 16, 12, 0, 0, 0.0};
-    struct wall wm = {"mull", 3, 2, 10, 9, 4, 3, 0.0};
+    struct wall w2 = {"test", 2, 2, 16, 12, 0, 0, 0.0, 0, NULL};
+    struct wall wm = {"mull", 3, 2, 10, 9, 4, 3, 0.0, 0, NULL};
     make_tf(&t, 0.0, 1.0, c0, c1, 0.05, 0.4);
     float *v = random_values(3);
     struct refsrc *src = refsrc_from_grid(rdims, rvox, NULL, v);

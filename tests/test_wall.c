@@ -228,6 +228,176 @@ static void test_malformed(void **state)
     }
 }
 
+static void test_displays(void **state)
+{
+    struct wall w;
+    int x, y;
+    const char *p = scratch_write(
+        "disp.json", "{\"tiles\": [3, 2], \"tile_px\": [100, 50], \"mullion_px\": [4, 4],\n"
+                     " \"displays\": [{\"tile\": [2, 1], \"host\": \"node3\", "
+                     "\"display\": \":0.1\", \"window\": [-20, 7]},\n"
+                     "  {\"tile\": [0, 0], \"display\": \"wallhost:12\"},\n"
+                     "  {\"tile\": [1, 0], \"host\": \"n1.example.org\"}]}\n");
+    (void)state;
+    assert_int_equal(wall_parse(p, &w), 0);
+    assert_int_equal(w.ndisplays, 3);
+    const struct wall_display *d = wall_display_of(&w, 2, 1);
+    assert_non_null(d);
+    assert_string_equal(d->host, "node3");
+    assert_string_equal(d->display, ":0.1");
+    assert_true(d->has_window);
+    d = wall_display_of(&w, 0, 0);
+    assert_string_equal(d->host, "");
+    assert_string_equal(d->display, "wallhost:12");
+    assert_false(d->has_window);
+    assert_string_equal(wall_display_of(&w, 1, 0)->display, "");
+    assert_null(wall_display_of(&w, 0, 1));
+    /* windows: the entry's position, else column and row times the tile
+     * size (no mullions: they are the screens' bezels) */
+    static const struct { int c, r, x, y; } pos[] = {
+        {2, 1, -20, 7}, {0, 0, 0, 0}, {1, 0, 100, 0}, {0, 1, 0, 50}, {2, 0, 200, 0},
+        {1, 1, 100, 50}};
+    for (size_t i = 0; i < sizeof pos / sizeof pos[0]; i++) {
+        wall_window_pos(&w, pos[i].c, pos[i].r, &x, &y);
+        assert_int_equal(x, pos[i].x);
+        assert_int_equal(y, pos[i].y);
+    }
+    wall_free(&w);
+    assert_int_equal(w.ndisplays, 0);
+    assert_null(w.displays);
+    wall_free(&w);   /* twice, and NULL, are fine */
+    wall_free(NULL);
+    assert_int_equal(wall_parse("2x2", &w), 0);
+    assert_int_equal(w.ndisplays, 0);
+    wall_window_pos(&w, 1, 1, &x, &y);
+    assert_int_equal(x, 512);
+    assert_int_equal(y, 384);
+}
+
+static void test_displays_malformed(void **state)
+{
+#define W22 "{\"tiles\": [2, 2], \"tile_px\": [16, 16], \"displays\": "
+    static const struct { const char *text, *want; } cases[] = {
+        {W22 "{}}", "field 'displays': expected an array"},
+        {W22 "[3]}", "field 'displays[0]': expected an object with \"tile\", got 3"},
+        {W22 "[{\"host\": \"a\"}]}", "field 'displays[0].tile': missing"},
+        {W22 "[{\"tile\": [2, 0]}]}",
+         "field 'displays[0].tile': expected [col, row] of a tile of the 2x2 wall, got [2, 0]"},
+        {W22 "[{\"tile\": [0, -1]}]}", "field 'displays[0].tile'"},
+        {W22 "[{\"tile\": [0.5, 0]}]}", "got [0.5, 0]"},
+        {W22 "[{\"tile\": [0, 0]}, {\"tile\": [0, 0]}]}",
+         "field 'displays[1].tile': tile [0, 0] already listed as displays[0]"},
+        {W22 "[{\"tile\": [0, 0], \"screen\": 1}]}",
+         "field 'displays[0].screen': unknown field"},
+        {W22 "[{\"tile\": [0, 0], \"host\": 3}]}",
+         "field 'displays[0].host': expected a non-empty string"},
+        {W22 "[{\"tile\": [0, 0], \"host\": \"\"}]}", "field 'displays[0].host'"},
+        {W22 "[{\"tile\": [0, 0], \"host\": \"a b\"}]}", "got \"a b\""},
+        {W22 "[{\"tile\": [0, 0], \"display\": \"0.0\"}]}",
+         "field 'displays[0].display': expected an X display name [HOST]:N or [HOST]:N.S, "
+         "got \"0.0\""},
+        {W22 "[{\"tile\": [0, 0], \"display\": \":0.\"}]}", "got \":0.\""},
+        {W22 "[{\"tile\": [0, 0], \"display\": \":x\"}]}", "got \":x\""},
+        {W22 "[{\"tile\": [0, 0], \"window\": [0, 2000000]}]}",
+         "field 'displays[0].window': expected [x, y] of integers within +-1000000"},
+        {W22 "[{\"tile\": [0, 0], \"window\": \"0,0\"}]}", "field 'displays[0].window'"},
+        {W22 "[{\"tile\": [0, 0]}, {\"tile\": [1, 0]}, {\"tile\": [0, 1]}, "
+             "{\"tile\": [1, 1]}, {\"tile\": [1, 1]}]}",
+         "field 'displays': 5 entries for 4 tiles"},
+    };
+#undef W22
+    (void)state;
+    for (size_t i = 0; i < sizeof cases / sizeof cases[0]; i++) {
+        struct wall w = {.cols = 77};
+        const char *p = scratch_write("baddisp.json", cases[i].text);
+        bw_errclear();
+        int rc = wall_parse(p, &w);
+        if (rc != -BW_EFORMAT || !strstr(bw_errmsg(), cases[i].want) ||
+            strncmp(bw_errmsg(), p, strlen(p)) != 0 || strchr(bw_errmsg(), '\n'))
+            fail_msg("case %zu: rc %d, message '%s', wanted '%s'", i, rc, bw_errmsg(),
+                     cases[i].want);
+        assert_int_equal(w.cols, 77);
+    }
+}
+
+/* The tiles of --display dealt by host: a table of walls, rank hosts and
+ * the owners expected. */
+static void test_assign(void **state)
+{
+    static const struct {
+        const char *displays;   /* the "displays" array of a 2x2 wall, or NULL */
+        int nranks;
+        const char *hosts[4];
+        int owner[4];           /* tiles c0r0, c1r0, c0r1, c1r1 */
+    } cases[] = {
+        /* no entries, one host: t mod N */
+        {NULL, 1, {"a"}, {0, 0, 0, 0}},
+        {NULL, 2, {"a", "a"}, {0, 1, 0, 1}},
+        {NULL, 3, {"a", "a", "a"}, {0, 1, 2, 0}},
+        /* no entries: every tile on rank 0's host; b's rank gets none */
+        {NULL, 3, {"a", "b", "a"}, {0, 2, 0, 2}},
+        /* a row per host; the hosts' ranks interleaved */
+        {"[{\"tile\": [0, 0], \"host\": \"b\"}, {\"tile\": [1, 0], \"host\": \"b\"},"
+         " {\"tile\": [0, 1], \"host\": \"a\"}, {\"tile\": [1, 1], \"host\": \"a\"}]",
+         4, {"a", "b", "a", "b"}, {1, 3, 0, 2}},
+        /* short names match long ones both ways */
+        {"[{\"tile\": [1, 1], \"host\": \"b\"}, {\"tile\": [0, 1], \"host\": "
+         "\"a.example.org\"}]", 2, {"a", "b.example.org"}, {0, 0, 0, 1}},
+        /* two X displays on one host with two ranks: one display each */
+        {"[{\"tile\": [0, 0], \"display\": \":0.0\"}, {\"tile\": [1, 0], \"display\": "
+         "\":0.1\"}, {\"tile\": [0, 1], \"display\": \":0.0\"}, {\"tile\": [1, 1], "
+         "\"display\": \":0.1\"}]", 2, {"a", "a"}, {0, 1, 0, 1}},
+        /* ... with three ranks the first display gets two */
+        {"[{\"tile\": [0, 0], \"display\": \":0.0\"}, {\"tile\": [1, 0], \"display\": "
+         "\":0.1\"}, {\"tile\": [0, 1], \"display\": \":0.0\"}, {\"tile\": [1, 1], "
+         "\"display\": \":0.1\"}]", 3, {"a", "a", "a"}, {0, 1, 2, 1}},
+        /* listed without a display (""): $DISPLAY, the unlisted tiles' group */
+        {"[{\"tile\": [1, 1], \"display\": \":1\"}, {\"tile\": [0, 0], \"host\": \"a\"}]",
+         2, {"a", "a"}, {0, 0, 0, 1}},
+    };
+    (void)state;
+    for (size_t i = 0; i < sizeof cases / sizeof cases[0]; i++) {
+        char text[1024];
+        struct wall w;
+        int owner[4] = {-1, -1, -1, -1};
+        snprintf(text, sizeof text, "{\"tiles\": [2, 2], \"tile_px\": [8, 8]%s%s}",
+                 cases[i].displays ? ", \"displays\": " : "",
+                 cases[i].displays ? cases[i].displays : "");
+        assert_int_equal(wall_parse(scratch_write("assign.json", text), &w), 0);
+        if (wall_assign_tiles(&w, cases[i].nranks, cases[i].hosts, owner) != 0)
+            fail_msg("case %zu: %s", i, bw_errmsg());
+        for (int t = 0; t < 4; t++)
+            if (owner[t] != cases[i].owner[t])
+                fail_msg("case %zu: tile %d to rank %d, expected %d", i, t, owner[t],
+                         cases[i].owner[t]);
+        wall_free(&w);
+    }
+
+    /* refused: a host no rank runs on; more X displays than ranks */
+    struct wall w;
+    int owner[4];
+    const char *two[] = {"a", "a"}, *one[] = {"a"};
+    const char *p = scratch_write(
+        "assign_bad.json", "{\"tiles\": [2, 2], \"tile_px\": [8, 8], \"displays\": "
+                           "[{\"tile\": [0, 1], \"host\": \"node9\"}]}");
+    assert_int_equal(wall_parse(p, &w), 0);
+    assert_int_equal(wall_assign_tiles(&w, 2, two, owner), -BW_EARG);
+    assert_non_null(strstr(bw_errmsg(), "field 'displays[0].host': no rank runs on host "
+                                        "'node9' (the ranks run on a, a)"));
+    assert_int_equal(strncmp(bw_errmsg(), p, strlen(p)), 0);
+    wall_free(&w);
+    p = scratch_write("assign_bad.json",
+                      "{\"tiles\": [2, 2], \"tile_px\": [8, 8], \"displays\": "
+                      "[{\"tile\": [0, 1], \"display\": \":3\"}]}");
+    assert_int_equal(wall_parse(p, &w), 0);
+    assert_int_equal(wall_assign_tiles(&w, 1, one, owner), -BW_EARG);
+    assert_non_null(strstr(bw_errmsg(), "host 'a' drives 2 X displays but runs 1 rank(s)"));
+    assert_int_equal(wall_assign_tiles(&w, 2, two, owner), 0);
+    assert_int_equal(owner[2], 1);
+    assert_int_equal(owner[0] + owner[1] + owner[3], 0);
+    wall_free(&w);
+}
+
 static void test_not_preset_nor_file(void **state)
 {
     struct wall w;
@@ -253,6 +423,9 @@ int main(void)
         cmocka_unit_test(test_json_mm_rounding),
         cmocka_unit_test(test_malformed),
         cmocka_unit_test(test_not_preset_nor_file),
+        cmocka_unit_test(test_displays),
+        cmocka_unit_test(test_displays_malformed),
+        cmocka_unit_test(test_assign),
     };
     return cmocka_run_group_tests(tests, scratch_setup, scratch_teardown);
 }

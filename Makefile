@@ -14,17 +14,19 @@ BUILD_DIR ?= build
 
 PACKAGES := gcc make pocl-opencl-icd ocl-icd-opencl-dev opencl-headers libopenmpi-dev \
             openmpi-bin libpng-dev libopenexr-dev libcmocka-dev libcjson-dev \
-            zlib1g-dev libtiff-dev clinfo libmicrohttpd-dev
+            zlib1g-dev libtiff-dev clinfo libmicrohttpd-dev libsdl2-dev
 # What the tests use beyond that (installed by `make test` only): the real
 # MRI of mricron-data, Debian's python3 (tests call /usr/bin/python3, never
 # the first python3 on PATH), GNU time, headless Chromium with Selenium
 # (tests/http_browser.sh), Slurm and munge for a one-node cluster
-# (tests/slurm.sh).  tests/deps.sh checks that every
+# (tests/slurm.sh), an X server in memory with screenshots and synthetic
+# keys (tests/display.sh: Xvfb, xwd, ImageMagick, xdotool).  tests/deps.sh checks that every
 # program and absolute path the tests and scripts use comes from a package
 # in these lists (or one every Debian system has).
 TEST_PACKAGES := mricron-data python3 time clang libclang-rt-14-dev \
                  chromium chromium-driver python3-selenium slurm-wlm munge \
-                 python3-matplotlib python3-pydicom dcm2niix
+                 python3-matplotlib python3-pydicom dcm2niix xvfb x11-apps \
+                 imagemagick xdotool
 # What `make perf` needs beyond PACKAGES: matplotlib for perf/plot.py's
 # charts (under /usr/bin/python3; tests/perf_quick.sh checks them too);
 # ParaView 5.11's pvbatch with its Python modules, under Xvfb, for
@@ -59,7 +61,7 @@ LDLIBS   := -lOpenCL -lpng -lOpenEXRCore-3_1 -lcjson -ltiff -lz -lm -lpthread -l
 MPI_CFLAGS = $(shell mpicc --showme:compile 2>/dev/null)
 MPI_LIBS   = $(shell mpicc --showme:link 2>/dev/null)
 
-LIB_SRC  := $(filter-out %_main.c src/dist.c,$(wildcard src/*.c preprocess/*.c))
+LIB_SRC  := $(filter-out %_main.c src/dist.c src/display.c,$(wildcard src/*.c preprocess/*.c))
 LIB_OBJ  := $(LIB_SRC:%.c=$(BUILD)/obj/%.o) $(BUILD)/obj/gen/kernel_src.o \
             $(BUILD)/obj/gen/http_page.o
 LIB      := $(BUILD)/libbrickwall.a
@@ -109,10 +111,15 @@ $(BUILD)/brickwall-prep: $(BUILD)/obj/preprocess/prep_main.o $(LIB)
 $(BUILD)/brickwall-%: $(BUILD)/obj/src/%_main.o $(LIB)
 	$(CC) $(CFLAGS) $^ -o $@ $(LDLIBS)
 
-# The renderer is the one program that links MPI (src/dist.c is its box).
+# The renderer is the one program that links MPI (src/dist.c is its box)
+# and SDL2 (src/display.c, its windows on the wall with --display).
+SDL_CFLAGS = $(shell sdl2-config --cflags 2>/dev/null)
+SDL_LIBS   = $(shell sdl2-config --libs 2>/dev/null)
 $(BUILD)/obj/src/dist.o $(BUILD)/obj/src/render_main.o: CFLAGS += $(MPI_CFLAGS)
-$(BUILD)/brickwall-render: $(BUILD)/obj/src/render_main.o $(BUILD)/obj/src/dist.o $(LIB)
-	$(CC) $(CFLAGS) $^ -o $@ $(LDLIBS) $(MPI_LIBS)
+$(BUILD)/obj/src/display.o: CFLAGS += $(SDL_CFLAGS)
+$(BUILD)/brickwall-render: $(BUILD)/obj/src/render_main.o $(BUILD)/obj/src/dist.o \
+                           $(BUILD)/obj/src/display.o $(LIB)
+	$(CC) $(CFLAGS) $^ -o $@ $(LDLIBS) $(MPI_LIBS) $(SDL_LIBS)
 
 # The ceiling probe for perf/render.sh: vectorised for this CPU.
 $(BUILD)/perf/raymarch: perf/raymarch.c $(LIB) | deps

@@ -46,6 +46,7 @@
 #include <stdlib.h>
 #include <string.h>
 #include <time.h>
+#include <unistd.h>
 
 #define PROGRESS_US 200
 #define MAX_INFLIGHT 64
@@ -496,6 +497,61 @@ static int recv_chunks(char *p, size_t n, int from, int tag, MPI_Comm comm)
         p += c;
         n -= (size_t)c;
     } while (n > 0);
+    return 0;
+}
+
+int dist_hostnames(char **out)
+{
+    char mine[DIST_HOST_MAX];
+    int ok = 1;
+    memset(mine, 0, sizeof mine);
+    *out = NULL;
+    if (nranks > 1) {
+        int len = 0;
+        char name[MPI_MAX_PROCESSOR_NAME + 1];
+        LOCK();
+        int err = MPI_Get_processor_name(name, &len);
+        UNLOCK();
+        if (err != MPI_SUCCESS) {
+            mpi_fail(err, "MPI_Get_processor_name");
+            ok = 0;
+            len = 0;
+        }
+        if (len < 0)
+            len = 0;
+        if (len > DIST_HOST_MAX - 1)
+            len = DIST_HOST_MAX - 1;
+        memcpy(mine, name, (size_t)len);   /* mine is zeroed: NUL-terminated */
+    } else if (gethostname(mine, sizeof mine - 1) != 0) {
+        return bw_error(BW_EIO, "gethostname: %s", strerror(errno));
+    }
+    char *all = ok ? malloc((size_t)nranks * DIST_HOST_MAX) : NULL;
+    if (ok && !all)
+        ok = bw_error(BW_ENOMEM, "no memory for %d host names", nranks) == 0;
+    /* every rank learns of a failure anywhere, so none waits in the gather */
+    if (nranks > 1 && !dist_all_ok(ok)) {
+        free(all);
+        return ok ? bw_error(BW_EMPI, "host names: another rank failed") : -BW_EMPI;
+    }
+    if (!ok)
+        return -BW_ENOMEM;
+    if (nranks == 1) {
+        memcpy(all, mine, DIST_HOST_MAX);
+    } else {
+        MPI_Request req;
+        LOCK();
+        int err = MPI_Iallgather(mine, DIST_HOST_MAX, MPI_CHAR, all, DIST_HOST_MAX, MPI_CHAR,
+                                 ctl, &req);
+        UNLOCK();
+        int rc = finish(err, &req, "MPI_Iallgather");
+        if (rc < 0) {
+            free(all);
+            return rc;
+        }
+    }
+    for (int r = 0; r < nranks; r++)
+        all[(size_t)r * DIST_HOST_MAX + DIST_HOST_MAX - 1] = '\0';
+    *out = all;
     return 0;
 }
 

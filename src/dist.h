@@ -75,7 +75,15 @@ int dist_notify(uint32_t seq);
  * nothing arrived (a few microseconds). */
 int dist_notified(uint32_t *seq);
 
-/* Owner rank of tile index t (row-major over the wall) among size ranks. */
+/* Collective: the host name of every rank (MPI_Get_processor_name), in
+ * rank order: (*out)[r * DIST_HOST_MAX] is rank r's, NUL-terminated.  *out
+ * is malloc'ed (the caller frees it).  One rank: gethostname.  On failure
+ * *out = NULL on every rank. */
+#define DIST_HOST_MAX 256
+int dist_hostnames(char **out);
+
+/* Owner rank of tile index t (row-major over the wall) among size ranks
+ * (without --display; with it, wall_assign_tiles deals them by host). */
 int dist_tile_owner(int t, int size);
 /* Rank owning shard k. */
 int dist_shard_owner(int shard, int size);

@@ -16,6 +16,7 @@
 #include "args.h"
 #include "control.h"
 #include "dist.h"
+#include "display.h"
 #include "fetch.h"
 #include "histo.h"
 #include "http.h"
@@ -46,7 +47,8 @@ struct args {
     int progressive, motion_scale;
     struct render_clip clip;
     const char *control, *path, *http;
-    int live;                /* --control or --http: the live session */
+    int display;             /* --display: windows on the wall */
+    int live;                /* --control, --http or --display: the live session */
     size_t device_mem, ram_mem;
     enum bwcl_bricks bricks;
     float bg[3];
@@ -80,9 +82,16 @@ static void usage(FILE *f)
         "                       'tcp:[ADDR:]PORT' (127.0.0.1 unless ADDR), one answer each\n"
         "  --http [ADDR:]PORT   live steering from a browser: the control room page and its\n"
         "                       JSON API on rank 0 (127.0.0.1 unless ADDR; port 0 picks one)\n"
+        "  --display            show the tiles in borderless windows (SDL2) on the X displays\n"
+        "                       the wall's \"displays\" name ($DISPLAY for the others), each\n"
+        "                       pass on every tile at once; tiles go to the ranks on the host\n"
+        "                       driving them; keys on rank 0's first window: arrows orbit,\n"
+        "                       +/- zoom, q quits (a live session, like --control)\n"
         "  --motion-scale S     after a camera command draw pass 0 at 1/S of the pixel\n"
         "                       density: 1, 2 or 4 (default 2)\n"
         "  --frame-budget MS    stop refining at the last pass predicted to fit in MS\n"
+        );
+    fprintf(f,
         "  --path FILE.json     camera keyframes for the --frames of a movie\n"
         "  --clip-box X0,Y0,Z0,X1,Y1,Z1  draw only inside this box (world units)\n"
         "  --clip-plane NX,NY,NZ,D       draw only where NX*x+NY*y+NZ*z+D >= 0 (up to 6)\n"
@@ -119,7 +128,7 @@ static int parse_args(int argc, char **argv, struct args *a)
            O_ERT, O_MAXF, O_DEVICE, O_DBRICKS, O_DMEM, O_RMEM, O_SHARDDIR, O_PNG16, O_EXR,
            O_MOSAIC, O_BEZELS, O_BG, O_STATS, O_LOGDIR, O_RESCALE, O_NOSKIP, O_QUIET,
            O_LOD, O_PROG, O_CLIPBOX, O_CLIPPLANE, O_CONTROL, O_MOTION, O_FBUDGET, O_PATH,
-           O_HTTP, O_CLASSIFY, O_JITTER, O_WINDOW };
+           O_HTTP, O_CLASSIFY, O_JITTER, O_WINDOW, O_DISPLAY };
     static const struct option opts[] = {
         {"store", 1, 0, O_STORE}, {"wall", 1, 0, O_WALL}, {"camera", 1, 0, O_CAMERA},
         {"tf", 1, 0, O_TF}, {"out", 1, 0, O_OUT}, {"frames", 1, 0, O_FRAMES}, {"max-frames", 1, 0, O_MAXF},
@@ -136,6 +145,7 @@ static int parse_args(int argc, char **argv, struct args *a)
         {"frame-budget", 1, 0, O_FBUDGET}, {"path", 1, 0, O_PATH}, {"http", 1, 0, O_HTTP},
         {"classify", 1, 0, O_CLASSIFY}, {"jitter", 0, 0, O_JITTER},
         {"window", 1, 0, O_WINDOW},
+        {"display", 0, 0, O_DISPLAY},
         {"help", 0, 0, 'h'}, {0, 0, 0, 0}};
     memset(a, 0, sizeof *a);
     a->wall = "desktop";
@@ -266,6 +276,7 @@ static int parse_args(int argc, char **argv, struct args *a)
             }
             break;
         case O_JITTER: a->jitter = 1; break;
+        case O_DISPLAY: a->display = 1; break;
         case O_CLIPBOX: {
             double b[6];
             if (args_doubles(optarg, 6, b) < 0 || !(b[0] < b[3] && b[1] < b[4] && b[2] < b[5]))
@@ -297,7 +308,7 @@ static int parse_args(int argc, char **argv, struct args *a)
         return bw_error(BW_EARG, "unexpected argument '%s' (see --help)", argv[optind]);
     if (a->ert < 0)
         a->ert = render_default_ert(a->png16, a->exr);
-    a->live = a->control || a->http;
+    a->live = a->control || a->http || a->display;
     if (!a->store)
         return bw_error(BW_EARG, "--store is required (see --help)");
     if (!a->out)
@@ -391,7 +402,10 @@ struct job {
     struct lod_cut cut;
     struct lod_tiles lt;
     double (*tile_rect)[4];
-    int *tile_owner;
+    int *tile_owner;         /* per tile index: the rank drawing it */
+    char *hosts;             /* --display: every rank's host (dist_hostnames) */
+    struct display *disp;    /* --display: this rank's windows */
+    int *disp_tiles, ndisp;  /* the tiles of those windows, in order */
     struct cam_path *path;
     /* live session */
     struct steer st;
@@ -413,6 +427,29 @@ struct job {
     uint8_t *pv_block;       /* one tile's block */
 };
 
+/* Who draws which tile: t mod N, or with --display the ranks on the host
+ * driving it (wall_assign_tiles, from the host names main gathered). */
+static int assign_tiles(struct job *j)
+{
+    const struct wall *w = &j->sc.wall;
+    int ntiles = w->cols * w->rows;
+    if (!(j->tile_owner = malloc(sizeof *j->tile_owner * (size_t)ntiles)))
+        return bw_error(BW_ENOMEM, "no memory for %d tiles", ntiles);
+    if (!j->a.display) {
+        for (int t = 0; t < ntiles; t++)
+            j->tile_owner[t] = dist_tile_owner(t, j->size);
+        return 0;
+    }
+    const char **hosts = malloc(sizeof *hosts * (size_t)j->size);
+    if (!hosts)
+        return bw_error(BW_ENOMEM, "no memory for %d host names", j->size);
+    for (int r = 0; r < j->size; r++)
+        hosts[r] = j->hosts + (size_t)r * DIST_HOST_MAX;
+    int rc = wall_assign_tiles(w, j->size, hosts, j->tile_owner);
+    free(hosts);
+    return rc;
+}
+
 static int open_job(struct job *j)
 {
     const struct args *a = &j->a;
@@ -428,7 +465,8 @@ static int open_job(struct job *j)
         if (dist_shard_owner(k, j->size) == j->rank && (rc = store_open_shard(j->s, k)) < 0)
             return rc;
     }
-    if ((rc = scene_load(&j->sc, a->wall, a->camera, a->tf, a->frames)) < 0)
+    if ((rc = scene_load(&j->sc, a->wall, a->camera, a->tf, a->frames)) < 0 ||
+        (rc = assign_tiles(j)) < 0)
         return rc;
     if (a->path && (rc = path_load(a->path, &j->path)) < 0)
         return rc;
@@ -475,8 +513,7 @@ static int setup_render(struct job *j)
         if (lod_history_init(&j->hist, store_layout(j->s)) < 0)
             return -1;
         j->tile_rect = malloc(sizeof *j->tile_rect * (size_t)ntiles);
-        j->tile_owner = malloc(sizeof *j->tile_owner * (size_t)ntiles);
-        if (!j->tile_rect || !j->tile_owner)
+        if (!j->tile_rect)
             return bw_error(BW_ENOMEM, "no memory");
         for (int t = 0; t < ntiles; t++) {
             int64_t x0, y0;
@@ -485,7 +522,6 @@ static int setup_render(struct job *j)
             j->tile_rect[t][1] = (double)y0;
             j->tile_rect[t][2] = w->tile_w;
             j->tile_rect[t][3] = w->tile_h;
-            j->tile_owner[t] = dist_tile_owner(t, j->size);
         }
         j->lt = (struct lod_tiles){ntiles, j->size, (const double (*)[4])j->tile_rect,
                                    j->tile_owner};
@@ -638,7 +674,7 @@ static int render_pass(struct job *j, int frame, const struct view *v, int pass,
     j->anon_peak = 0;
     int ntiles = w->cols * w->rows;
     for (int t = 0; t < ntiles && !aborted; t++) {
-        if (dist_tile_owner(t, j->size) != j->rank)
+        if (j->tile_owner[t] != j->rank)
             continue;
         int col = t % w->cols, row = t / w->cols;
         int64_t x0, y0;
@@ -801,7 +837,7 @@ static int render_frame(struct job *j, int frame)
         const struct wall *w = &j->sc.wall;
         int final = p == last || stop;
         for (int t = 0; t < w->cols * w->rows; t++)
-            if (dist_tile_owner(t, j->size) == j->rank &&
+            if (j->tile_owner[t] == j->rank &&
                 (rc = write_tile(j, j->tiles[t], t % w->cols, t / w->cols, frame, p, final)) < 0)
                 return rc;
         if (final)
@@ -840,7 +876,7 @@ static int take_tiles(struct mosaic_src *m, int end, int into_band)
     const struct wall *w = &j->sc.wall;
     size_t row = (size_t)w->tile_w * 4, tile_bytes = row * (size_t)w->tile_h;
     for (; m->next < end; m->next++) {
-        int t = m->next, owner = dist_tile_owner(t, j->size), rc = 0;
+        int t = m->next, owner = j->tile_owner[t], rc = 0;
         if (owner == 0)
             own_tile(j, t, m->px);
         else if ((rc = dist_recv_bytes(owner, t, m->px, tile_bytes)) < 0)
@@ -889,7 +925,7 @@ static int write_mosaic(struct job *j, int frame)
         return bw_error(BW_ENOMEM, "--mosaic: no memory for a tile");
     if (j->rank != 0) {
         for (int t = 0; t < ntiles && rc == 0; t++)
-            if (dist_tile_owner(t, j->size) == j->rank) {
+            if (j->tile_owner[t] == j->rank) {
                 own_tile(j, t, px);
                 rc = dist_send_bytes(0, t, px, tile_bytes);
             }
@@ -916,6 +952,11 @@ static int write_mosaic(struct job *j, int frame)
 
 /* ---- the live session ---- */
 
+/* The queue's mark for a line that came from a key on rank 0's first
+ * window (--display): it has no one to answer. */
+static char keys_tag;
+#define FROM_KEYS ((struct http_req *)(void *)&keys_tag)
+
 /* The renderer's stop hook: a command is waiting.  Rank 0 reads the
  * control channel (lines queue up for the next sync; only a command that
  * changes the picture stops the pass) and notifies the others, which check
@@ -933,7 +974,7 @@ static int queue_line(struct job *j, char *line, size_t len, struct http_req *re
             j->queue_len = ql;
         if (!q || !ql || !qr) {
             free(line);
-            if (req) {
+            if (req && req != FROM_KEYS) {
                 char ans[CONTROL_ANSWER_MAX];
                 control_answer_error("no memory for a command queue", ans, sizeof ans);
                 http_answer(j->http, req, ans);
@@ -1012,20 +1053,43 @@ static int read_http(struct job *j, int timeout_ms, int *redraw)
     return n;
 }
 
-/* Reads what the console and the control room hold now (timeout_ms: how
- * long to wait for the first line, < 0 without limit); returns 1 when a
- * line that redraws arrived.  Waiting on both, the console is polled in
- * slices of 10 ms. */
+/* The same for the keys of rank 0's first window (--display). */
+static int read_keys(struct job *j, int timeout_ms, int *redraw)
+{
+    char key[128];
+    int n = 0;
+    while (display_poll(j->disp, timeout_ms, key, sizeof key) == 1) {
+        size_t len = strlen(key);
+        char *line = malloc(len + 1);
+        timeout_ms = 0;
+        if (!line)
+            break;
+        memcpy(line, key, len + 1);
+        *redraw |= line_redraws(line, len);
+        if (queue_line(j, line, len, FROM_KEYS) < 0)
+            break;
+        n++;
+    }
+    return n;
+}
+
+/* Reads what the console, the control room and the keys hold now
+ * (timeout_ms: how long to wait for the first line, < 0 without limit);
+ * returns 1 when a line that redraws arrived.  Waiting on more than one,
+ * or on the keys, they are polled in slices of 10 ms. */
 static int read_channel(struct job *j, int timeout_ms)
 {
     int redraw = 0, got = 0;
     for (;;) {
-        int console = j->chan && !j->eof;
+        int console = j->chan && !j->eof, keys = j->rank == 0 && j->disp != NULL;
+        int slice = timeout_ms < 0 && (keys || (console && j->http)) ? 10 : timeout_ms;
+        if (keys)
+            got += read_keys(j, console || j->http ? 0 : slice, &redraw);
         if (console)
-            got += read_console(j, j->http && timeout_ms < 0 ? 10 : timeout_ms, &redraw);
+            got += read_console(j, slice, &redraw);
         if (j->http)
-            got += read_http(j, console || j->eof ? 0 : timeout_ms, &redraw);
-        if (got || timeout_ms >= 0 || j->eof || !(console || j->http))
+            got += read_http(j, console || j->eof ? 0 : slice, &redraw);
+        if (got || timeout_ms >= 0 || j->eof || !(console || j->http || keys))
             break;
     }
     return redraw;
@@ -1035,7 +1099,7 @@ static int stop_hook(void *ctx)
 {
     struct job *j = ctx;
     if (j->rank == 0) {
-        if ((!j->chan && !j->http) || j->eof)
+        if ((!j->chan && !j->http && !j->disp) || j->eof)
             return 0;
         if (read_channel(j, 0)) {
             j->notified++;
@@ -1103,7 +1167,7 @@ static int write_snapshot(struct job *j, const char *name)
 {
     const struct wall *w = &j->sc.wall;
     for (int t = 0; t < w->cols * w->rows; t++) {
-        if (dist_tile_owner(t, j->size) != j->rank || !j->shown[t])
+        if (j->tile_owner[t] != j->rank || !j->shown[t])
             continue;
         char path[4096];
         snprintf(path, sizeof path, "%s/%s_c%d_r%d.png", j->a.out, name, t % w->cols,
@@ -1120,12 +1184,62 @@ static int keep_shown(struct job *j)
 {
     const struct wall *w = &j->sc.wall;
     for (int t = 0; t < w->cols * w->rows; t++) {
-        if (dist_tile_owner(t, j->size) != j->rank)
+        if (j->tile_owner[t] != j->rank)
             continue;
         if (!j->shown[t] && !(j->shown[t] = malloc((size_t)w->tile_w * (size_t)w->tile_h * 4)))
             return bw_error(BW_ENOMEM, "no memory for a %dx%d tile", w->tile_w, w->tile_h);
         image_to_rgba8(j->tiles[t], j->a.bg, j->shown[t]);
     }
+    return 0;
+}
+
+/* ---- windows on the wall (--display) ---- */
+
+/* This rank's windows: one per tile it draws, on the X display of its
+ * tiles (one per rank: wall_assign_tiles), keys on rank 0's first. */
+static int open_display(struct job *j)
+{
+    const struct wall *w = &j->sc.wall;
+    const char *xd = "";
+    if (!(j->disp_tiles = malloc(sizeof *j->disp_tiles * (size_t)(w->cols * w->rows))))
+        return bw_error(BW_ENOMEM, "no memory");
+    for (int t = 0; t < w->cols * w->rows; t++)
+        if (j->tile_owner[t] == j->rank) {
+            const struct wall_display *d = wall_display_of(w, t % w->cols, t / w->cols);
+            if (j->ndisp == 0 && d)
+                xd = d->display;
+            j->disp_tiles[j->ndisp++] = t;
+        }
+    if (!(j->disp = display_open(w, j->disp_tiles, j->ndisp, xd, j->rank == 0)))
+        return -1;
+    return 0;
+}
+
+/* Shows the pass just published (keep_shown) on every window of the wall
+ * at once: each rank draws its windows' back buffers, all meet at a
+ * barrier, then each swaps -- so no window shows a pass before every
+ * tile has it.  Logs, unless --quiet, the moment the pass was ready here
+ * and when its swap began and ended (bw_now(), one clock on one host),
+ * the record tests/display.sh checks.  Collective. */
+static int show_pass(struct job *j, int frame, int pass)
+{
+    int rc = 0;
+    for (int i = 0; i < j->ndisp && rc == 0; i++)
+        rc = display_draw(j->disp, i, j->shown[j->disp_tiles[i]]);
+    double ready = bw_now();
+    int ok = rc == 0;
+    if (j->size > 1 && !dist_all_ok(ok))   /* the barrier, and a failure anywhere */
+        return rc < 0 ? rc : bw_error(BW_EIO, "--display: another rank failed to draw");
+    if (rc < 0)
+        return rc;
+    double t0 = bw_now();
+    if ((rc = display_swap(j->disp)) < 0)
+        return rc;
+    if (!j->a.quiet)
+        bw_log("display: frame %d pass %d: %d windows, ready %.6f, swap %.6f to %.6f", frame,
+               pass, j->ndisp, ready, t0, bw_now());
+    if (j->rank != 0)   /* rank 0 reads its windows' events with the commands */
+        display_poll(j->disp, 0, NULL, 0);
     return 0;
 }
 
@@ -1201,7 +1315,7 @@ static int publish_preview(struct job *j, int frame, int pass)
     const struct wall *w = &j->sc.wall;
     int rc = 0;
     for (int t = 0; t < w->cols * w->rows && rc == 0; t++) {
-        int owner = dist_tile_owner(t, j->size);
+        int owner = j->tile_owner[t];
         int64_t x0, y0;
         int bx, by, bw, bh;
         if (owner != j->rank && j->rank != 0)
@@ -1383,8 +1497,12 @@ static int sync_commands(struct job *j, int idle, int frame, int pass, int pictu
     if (j->rank == 0) {
         for (int i = 0; i < nlines; i++) {
             const char *ans = j->queue_len[i] == (size_t)-1 ? j->queue[i] : answers[i];
-            if (j->queue_req[i])   /* the control room's request gets its own answer */
+            if (j->queue_req[i] == FROM_KEYS) {   /* a key: only a refusal is said */
+                if (ans && strncmp(ans, "{\"ok\"", 5))
+                    bw_log("display: a key's command was refused: %s", ans);
+            } else if (j->queue_req[i]) {   /* the control room's request gets its own answer */
                 http_answer(j->http, j->queue_req[i], ans ? ans : "");
+            }
             else if (ans && *ans)
                 control_reply(j->chan, ans);
             free(j->queue[i]);
@@ -1454,12 +1572,13 @@ static int steer_session(struct job *j)
             int final = !any && (p == last || stop);
             if (!any) {
                 for (int t = 0; t < w->cols * w->rows; t++)
-                    if (dist_tile_owner(t, j->size) == j->rank &&
+                    if (j->tile_owner[t] == j->rank &&
                         (rc = write_tile(j, j->tiles[t], t % w->cols, t / w->cols, frame, p,
                                          final)) < 0)
                         return rc;
                 if ((rc = keep_shown(j)) < 0 || (rc = flush_stats(j)) < 0 ||
-                    (a->http && (rc = publish_preview(j, frame, p)) < 0))
+                    (a->http && (rc = publish_preview(j, frame, p)) < 0) ||
+                    (j->disp && (rc = show_pass(j, frame, p)) < 0))
                     return rc;
                 shown_frame = frame;
                 shown_pass = p;
@@ -1512,6 +1631,9 @@ static void close_job(struct job *j)
     lod_history_free(&j->hist);
     free(j->tile_rect);
     free(j->tile_owner);
+    free(j->hosts);
+    free(j->disp_tiles);
+    display_close(j->disp);
     fetcher_destroy(j->fetch);
     dist_mem_destroy(j->mem);
     path_free(j->path);
@@ -1544,7 +1666,7 @@ static int alloc_images(struct job *j)
                    (a->mosaic && !(j->rgba8 = calloc((size_t)ntiles, sizeof *j->rgba8)))))
         return bw_error(BW_ENOMEM, "no memory for a %dx%d tile", w->tile_w, w->tile_h);
     for (int t = 0; t < ntiles; t++) {
-        if (dist_tile_owner(t, j->size) != j->rank)
+        if (j->tile_owner[t] != j->rank)
             continue;
         if (!direct && !(j->tiles[t] = image_new(w->tile_w, w->tile_h)))
             return bw_error(BW_ENOMEM, "no memory for a %dx%d tile", w->tile_w, w->tile_h);
@@ -1593,12 +1715,16 @@ int main(int argc, char **argv)
     }
     /* Everything that can fail on bad input fails here, before rendering, on
      * every rank together. */
-    int ok = open_job(&j) == 0;
+    int ok = !j.a.display || dist_hostnames(&j.hosts) == 0;
+    if (ok)
+        ok = open_job(&j) == 0;
     if (ok)
         ok = alloc_images(&j) == 0;
     if (ok && j.a.control && j.rank == 0 && !(j.chan = control_open(j.a.control)))
         ok = 0;
     if (ok && j.a.http && (open_preview(&j) < 0 || (j.rank == 0 && !(j.http = open_http(&j)))))
+        ok = 0;
+    if (ok && j.a.display && open_display(&j) < 0)
         ok = 0;
     if (!ok)
         bw_log("brickwall-render: %s", bw_errmsg());
@@ -1615,7 +1741,7 @@ int main(int argc, char **argv)
         ok = 0;
         if (j.rank == 0)
             bw_log("brickwall-render: %s draws levels of detail: drop --level",
-                   j.a.control ? "--control" : "--http");
+                   j.a.control ? "--control" : j.a.http ? "--http" : "--display");
     }
     /* with --control stdin, stdout carries the answers and nothing else */
     FILE *info = j.a.control && !strcmp(j.a.control, "stdin") ? stderr : stdout;

@@ -49,6 +49,8 @@ struct display *display_open(const struct wall *w, const int *tiles, int n,
         goto fail;
     }
     SDL_SetHint(SDL_HINT_NO_SIGNAL_HANDLERS, "1");   /* Ctrl-C stays a signal */
+    /* X only (the wall names X displays); $SDL_VIDEODRIVER still overrides */
+    SDL_SetHint(SDL_HINT_VIDEODRIVER, "x11");
     SDL_SetHint(SDL_HINT_VIDEO_ALLOW_SCREENSAVER, "1");
     if (SDL_Init(SDL_INIT_VIDEO) != 0) {
         bw_error(BW_EIO, "--display: X display '%s': cannot start video: %s", d->name,

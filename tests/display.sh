@@ -1,0 +1,70 @@
+#!/bin/sh
+# tests/display.sh - windows on the wall (--display) under Xvfb, driven by
+# tests/lib/displayclient.py: the 2x2 wall (tests/data/wall_displays.json,
+# windows placed apart) on 1 and 2 ranks, each session: every window equals
+# its tile PNG of the same picture pixel for pixel (screenshots by
+# ImageMagick's import), keys on rank 0's first window (xdotool) orbit and
+# zoom exactly as the console's commands do, the swap log shows every rank
+# swapping the same passes with none beginning before all had the pass
+# ready, q quits.  Then refusals: no X server, a host no rank runs on, more
+# X displays than ranks -- one line naming the field and the value, a
+# non-zero exit; and without --display no X is needed.  Every run has a
+# timeout.
+BUILD=${BUILD:-build}
+PY=${PYTHON:-/usr/bin/python3}
+T=$(mktemp -d /tmp/bw_display_XXXXXX)
+trap 'rm -rf "$T"' EXIT
+pass=0; fail=0
+ok() { pass=$((pass + 1)); echo "PASS $1"; }
+bad() { fail=$((fail + 1)); echo "FAIL $1"; }
+for p in Xvfb import xdotool; do
+  command -v "$p" >/dev/null || { echo "FAIL $p missing (make test installs xvfb, imagemagick, xdotool)"; exit 1; }
+done
+"$BUILD/brickwall-prep" --synthetic demo:64 --brick 16 --shards 2 -o "$T/s" --quiet >/dev/null || { echo "FAIL prep"; exit 1; }
+. tests/lib/device.sh
+need_device display "$T/s"
+W=tests/data/wall_displays.json
+R="$BUILD/brickwall-render --store $T/s --wall $W --tf rainbow --progressive --display --control stdin"
+for np in 1 2; do
+  out=$T/o_$np
+  mkdir -p "$out"
+  if [ "$np" = 1 ]; then launch="$R"; else launch="sh tools/mpirun.sh $np $R"; fi
+  timeout 200 "$PY" tests/lib/displayclient.py session "$np" "$BUILD" "$T/s" "$out" "$W" -- \
+    $launch --out "$out" > "$T/log" 2>&1
+  rc=$?
+  sed "s/^/[$np rank(s)] /" "$T/log"
+  n_fail=$(grep -c '^FAIL' "$T/log")
+  if [ $rc -eq 0 ] && [ "$n_fail" -eq 0 ]; then ok "session on $np rank(s)"; else bad "session on $np rank(s) (exit $rc)"; fi
+done
+
+# refused: one line naming what is wrong, a non-zero exit
+refused() {  # NAME EXPECTED-REGEX COMMAND...
+  name=$1; want=$2; shift 2
+  timeout 60 "$@" > "$T/r.out" 2> "$T/r.err" < /dev/null
+  rc=$?
+  if [ $rc -ne 0 ] && [ $rc -ne 124 ] && grep -q -E -- "$want" "$T/r.err"; then
+    ok "$name: exit $rc, '$(grep -m 1 -E -- "$want" "$T/r.err")'"
+  else
+    bad "$name: exit $rc, stderr: $(head -c 400 "$T/r.err")"
+  fi
+}
+refused "no X server" "--display: X display ':9999': cannot start video" \
+  env DISPLAY=:9999 $BUILD/brickwall-render --store "$T/s" --wall $W --out "$T/x" --display --quiet
+printf '{"tiles": [2, 2], "tile_px": [32, 24], "displays": [{"tile": [1, 1], "host": "no-such-host-bw"}]}\n' > "$T/w_host.json"
+refused "a host no rank runs on" "$T/w_host.json: field 'displays\[0\]\.host': no rank runs on host 'no-such-host-bw'" \
+  env DISPLAY=:9999 $BUILD/brickwall-render --store "$T/s" --wall "$T/w_host.json" --out "$T/x" --display --quiet
+printf '{"tiles": [2, 2], "tile_px": [32, 24], "displays": [{"tile": [1, 1], "display": ":0.1"}]}\n' > "$T/w_two.json"
+refused "two X displays, one rank" "$T/w_two.json: field 'displays': host '.*' drives 2 X displays but runs 1 rank" \
+  env DISPLAY=:9999 $BUILD/brickwall-render --store "$T/s" --wall "$T/w_two.json" --out "$T/x" --display --quiet
+printf '{"tiles": [2, 2], "tile_px": [32, 24], "displays": [{"tile": [2, 1]}]}\n' > "$T/w_off.json"
+refused "a tile off the wall" "$T/w_off.json: field 'displays\[0\]\.tile': expected \[col, row\] of a tile of the 2x2 wall, got \[2, 1\]" \
+  env DISPLAY=:9999 $BUILD/brickwall-render --store "$T/s" --wall "$T/w_off.json" --out "$T/x" --display --quiet
+# without --display nothing opens X: no DISPLAY at all, the same wall file
+if timeout 60 env -u DISPLAY "$BUILD/brickwall-render" --store "$T/s" --wall $W --out "$T/nox" --quiet > "$T/r.err" 2>&1 &&
+   [ -f "$T/nox/tile_c1_r1_00000.png" ]; then
+  ok "without --display: renders with no X server and DISPLAY unset"
+else
+  bad "without --display: $(head -c 400 "$T/r.err")"
+fi
+echo "display: $pass passed, $fail failed"
+[ $fail -eq 0 ]

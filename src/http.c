@@ -66,6 +66,8 @@ struct http_req {
 struct http_server {
     struct MHD_Daemon *d;
     int port;
+    int loopback;              /* bound to 127.0.0.0/8 or ::1 only */
+    char token[HTTP_TOKEN_MAX + 1];   /* required on every request; "" none */
     char *info, *histogram;
     pthread_mutex_t lock;
     pthread_cond_t queued;     /* a line was queued */
@@ -304,6 +306,38 @@ static enum MHD_Result send_preview(struct MHD_Connection *c, struct http_server
 
 /* ---- requests ---- */
 
+/* Equal strings, in time independent of where they differ. */
+static int same_secret(const char *a, const char *b)
+{
+    size_t na = strlen(a), nb = strlen(b);
+    unsigned char d = (unsigned char)(na != nb);
+    for (size_t i = 0; i < na && i < nb; i++)
+        d |= (unsigned char)(a[i] ^ b[i]);
+    return d == 0;
+}
+
+/* 1 when the request carries the token (or none is required): header
+ * "Authorization: Bearer TOKEN", header "X-Brickwall-Token: TOKEN", or the
+ * query argument token=TOKEN (for what a browser fetches by URL: the page,
+ * the preview image, the event stream). */
+static int has_token(struct MHD_Connection *c, struct http_server *h)
+{
+    char want[HTTP_TOKEN_MAX + 1];
+    pthread_mutex_lock(&h->lock);
+    memcpy(want, h->token, sizeof want);
+    pthread_mutex_unlock(&h->lock);
+    if (!want[0])
+        return 1;
+    const char *v = MHD_lookup_connection_value(c, MHD_HEADER_KIND, "Authorization");
+    if (v && !strncmp(v, "Bearer ", 7) && same_secret(v + 7, want))
+        return 1;
+    v = MHD_lookup_connection_value(c, MHD_HEADER_KIND, "X-Brickwall-Token");
+    if (v && same_secret(v, want))
+        return 1;
+    v = MHD_lookup_connection_value(c, MHD_GET_ARGUMENT_KIND, "token");
+    return v && same_secret(v, want);
+}
+
 /* 1 when a POST may steer: no Origin header, or Origin http://HOST. */
 static int same_origin(struct MHD_Connection *c)
 {
@@ -396,6 +430,10 @@ static enum MHD_Result on_request(void *cls, struct MHD_Connection *c, const cha
         *upload_size = 0;
         return MHD_YES;
     }
+    if (!has_token(c, h))
+        return respond_error(c, MHD_HTTP_UNAUTHORIZED, "token: missing or wrong (this "
+                             "session needs its token: header 'Authorization: Bearer "
+                             "TOKEN' or '?token=TOKEN')");
     int get = !strcmp(method, MHD_HTTP_METHOD_GET), post = !strcmp(method, MHD_HTTP_METHOD_POST);
     static const char *const gets[] = {"/", "/index.html", "/api/stats", "/api/preview",
                                        "/api/events", "/api/histogram", "/api/info"};
@@ -451,7 +489,7 @@ static void on_completed(void *cls, struct MHD_Connection *c, void **con_cls,
 /* ---- the render loop's side ---- */
 
 /* A listening socket for spec "[ADDR:]PORT": the fd, or -1 with message. */
-static int listen_on(const char *spec, int *port, int *ipv6)
+static int listen_on(const char *spec, int *port, int *ipv6, int *loopback)
 {
     const char *colon = strrchr(spec, ':'), *ps = spec;
     char addr[256] = "127.0.0.1", *end;
@@ -511,7 +549,53 @@ static int listen_on(const char *spec, int *port, int *ipv6)
     }
     *port = ss.ss_family == AF_INET6 ? ntohs(((struct sockaddr_in6 *)&ss)->sin6_port)
                                      : ntohs(((struct sockaddr_in *)&ss)->sin_port);
+    if (ss.ss_family == AF_INET6) {
+        const struct in6_addr *a6 = &((struct sockaddr_in6 *)&ss)->sin6_addr;
+        *loopback = IN6_IS_ADDR_LOOPBACK(a6) ||
+                    (IN6_IS_ADDR_V4MAPPED(a6) && a6->s6_addr[12] == 127);
+    } else {
+        *loopback = (ntohl(((struct sockaddr_in *)&ss)->sin_addr.s_addr) >> 24) == 127;
+    }
     return fd;
+}
+
+/* A fresh token: 32 hex digits of /dev/urandom. */
+static int make_token(char *out)
+{
+    unsigned char b[16];
+    FILE *f = fopen("/dev/urandom", "rb");
+    size_t n = f ? fread(b, 1, sizeof b, f) : 0;
+    if (f)
+        fclose(f);
+    if (n != sizeof b)
+        return bw_error(BW_EIO, "--http: cannot read /dev/urandom for a token");
+    for (size_t i = 0; i < sizeof b; i++)
+        snprintf(out + 2 * i, 3, "%02x", b[i]);
+    return 0;
+}
+
+int http_set_token(struct http_server *h, const char *token)
+{
+    size_t n = strlen(token);
+    if (n < HTTP_TOKEN_MIN || n > HTTP_TOKEN_MAX)
+        return bw_error(BW_EARG, "--http-token: %zu characters (expected %d to %d)", n,
+                        HTTP_TOKEN_MIN, HTTP_TOKEN_MAX);
+    for (size_t i = 0; i < n; i++) {
+        char c = token[i];
+        if (!((c >= 'A' && c <= 'Z') || (c >= 'a' && c <= 'z') || (c >= '0' && c <= '9') ||
+              c == '-' || c == '_' || c == '.' || c == '~'))
+            return bw_error(BW_EARG, "--http-token: character %zu is 0x%02x (expected "
+                            "letters, digits, '-', '_', '.', '~')", i, (unsigned char)c);
+    }
+    pthread_mutex_lock(&h->lock);
+    memcpy(h->token, token, n + 1);
+    pthread_mutex_unlock(&h->lock);
+    return 0;
+}
+
+const char *http_token(const struct http_server *h)
+{
+    return h->token[0] ? h->token : NULL;
 }
 
 struct http_server *http_open(const char *spec, const char *info_json,
@@ -533,7 +617,13 @@ struct http_server *http_open(const char *spec, const char *info_json,
         http_close(h);
         return NULL;
     }
-    if ((fd = listen_on(spec ? spec : "", &h->port, &ipv6)) < 0) {
+    if ((fd = listen_on(spec ? spec : "", &h->port, &ipv6, &h->loopback)) < 0) {
+        http_close(h);
+        return NULL;
+    }
+    /* beyond loopback a token is required from the first request on */
+    if (!h->loopback && make_token(h->token) < 0) {
+        close(fd);
         http_close(h);
         return NULL;
     }

@@ -3,8 +3,9 @@
  * rank 0 of a live session that serves one page and a small JSON API over
  * the control protocol (control.h).  Plain C, no MPI.
  *
- * Routes (anything else: 404, a known path with another method: 405; every
- * error body is a control-protocol error answer {"error":"..."}):
+ * Routes (anything else: 404, a known path with another method: 405, any
+ * path without the session's token when it has one: 401 (http_token);
+ * every error body is a control-protocol error answer {"error":"..."}):
  *   GET  /               the page (HTML, CSS and JavaScript, embedded)
  *   POST /api/command    body: one control line (a trailing newline is
  *                        dropped); the answer line the console would get:
@@ -42,10 +43,26 @@ struct http_req;     /* a request waiting for the answer to its line */
 
 /* Starts serving on spec "[ADDR:]PORT" (ADDR 127.0.0.1 unless given, an
  * IPv6 address in brackets, "[::1]:8080"; PORT 0 picks a free one, see
- * http_port).  info_json and histogram_json are copied.  NULL on failure
- * with the message recorded (naming the spec and the reason). */
+ * http_port).  info_json and histogram_json are copied.  Bound beyond
+ * loopback (an address outside 127.0.0.0/8 and ::1, 0.0.0.0 included) the
+ * server makes a token at once (32 hex digits from /dev/urandom, see
+ * http_token) and every request must carry it.  NULL on failure with the
+ * message recorded (naming the spec and the reason). */
 struct http_server *http_open(const char *spec, const char *info_json,
                               const char *histogram_json);
+
+/* The token every request must carry, or NULL when none is required
+ * (loopback without http_set_token).  A request carries it as the header
+ * "Authorization: Bearer TOKEN" or "X-Brickwall-Token: TOKEN", or as the
+ * query argument ?token=TOKEN; without it any path answers 401 with a
+ * {"error":...} body. */
+#define HTTP_TOKEN_MIN 16
+#define HTTP_TOKEN_MAX 128
+const char *http_token(const struct http_server *h);
+/* Requires token (HTTP_TOKEN_MIN..MAX letters, digits, '-', '_', '.', '~')
+ * from now on, on any address (--http-token).  0, or -BW_EARG naming the
+ * length or the character (the token in force stays). */
+int http_set_token(struct http_server *h, const char *token);
 
 /* The bound TCP port. */
 int http_port(const struct http_server *h);

@@ -46,7 +46,7 @@ struct args {
     double sampling, ert, lod_error, frame_budget_ms;
     int progressive, motion_scale;
     struct render_clip clip;
-    const char *control, *path, *http;
+    const char *control, *path, *http, *http_token;
     int display;             /* --display: windows on the wall */
     int live;                /* --control, --http or --display: the live session */
     size_t device_mem, ram_mem;
@@ -81,7 +81,11 @@ static void usage(FILE *f)
         "  --control SPEC       live steering: JSON command lines on 'stdin' or\n"
         "                       'tcp:[ADDR:]PORT' (127.0.0.1 unless ADDR), one answer each\n"
         "  --http [ADDR:]PORT   live steering from a browser: the control room page and its\n"
-        "                       JSON API on rank 0 (127.0.0.1 unless ADDR; port 0 picks one)\n"
+        "                       JSON API on rank 0 (127.0.0.1 unless ADDR; port 0 picks one);\n"
+        "                       beyond loopback every request needs a token, made and\n"
+        "                       printed at start unless --http-token gives one\n"
+        "  --http-token TOKEN   the token --http requires (16-128 of A-Z a-z 0-9 - _ . ~),\n"
+        "                       also on loopback: 'Authorization: Bearer TOKEN' or ?token=\n"
         "  --display            show the tiles in borderless windows (SDL2) on the X displays\n"
         "                       the wall's \"displays\" name ($DISPLAY for the others), each\n"
         "                       pass on every tile at once; tiles go to the ranks on the host\n"
@@ -128,7 +132,8 @@ static int parse_args(int argc, char **argv, struct args *a)
            O_ERT, O_MAXF, O_DEVICE, O_DBRICKS, O_DMEM, O_RMEM, O_SHARDDIR, O_PNG16, O_EXR,
            O_MOSAIC, O_BEZELS, O_BG, O_STATS, O_LOGDIR, O_RESCALE, O_NOSKIP, O_QUIET,
            O_LOD, O_PROG, O_CLIPBOX, O_CLIPPLANE, O_CONTROL, O_MOTION, O_FBUDGET, O_PATH,
-           O_HTTP, O_CLASSIFY, O_JITTER, O_WINDOW, O_DISPLAY };
+           O_HTTP, O_CLASSIFY, O_JITTER, O_WINDOW, O_DISPLAY,
+           O_HTTP_TOKEN };
     static const struct option opts[] = {
         {"store", 1, 0, O_STORE}, {"wall", 1, 0, O_WALL}, {"camera", 1, 0, O_CAMERA},
         {"tf", 1, 0, O_TF}, {"out", 1, 0, O_OUT}, {"frames", 1, 0, O_FRAMES}, {"max-frames", 1, 0, O_MAXF},
@@ -145,7 +150,7 @@ static int parse_args(int argc, char **argv, struct args *a)
         {"frame-budget", 1, 0, O_FBUDGET}, {"path", 1, 0, O_PATH}, {"http", 1, 0, O_HTTP},
         {"classify", 1, 0, O_CLASSIFY}, {"jitter", 0, 0, O_JITTER},
         {"window", 1, 0, O_WINDOW},
-        {"display", 0, 0, O_DISPLAY},
+        {"display", 0, 0, O_DISPLAY}, {"http-token", 1, 0, O_HTTP_TOKEN},
         {"help", 0, 0, 'h'}, {0, 0, 0, 0}};
     memset(a, 0, sizeof *a);
     a->wall = "desktop";
@@ -252,6 +257,7 @@ static int parse_args(int argc, char **argv, struct args *a)
             a->control = optarg;
             break;
         case O_HTTP: a->http = optarg; break;
+        case O_HTTP_TOKEN: a->http_token = optarg; break;
         case O_MOTION:
             if (strcmp(optarg, "1") && strcmp(optarg, "2") && strcmp(optarg, "4"))
                 return bw_error(BW_EARG, "--motion-scale: bad value '%s' (1, 2 or 4)", optarg);
@@ -306,6 +312,8 @@ static int parse_args(int argc, char **argv, struct args *a)
     }
     if (optind < argc)
         return bw_error(BW_EARG, "unexpected argument '%s' (see --help)", argv[optind]);
+    if (a->http_token && !a->http)
+        return bw_error(BW_EARG, "--http-token: needs --http");
     if (a->ert < 0)
         a->ert = render_default_ert(a->png16, a->exr);
     a->live = a->control || a->http || a->display;
@@ -1299,6 +1307,10 @@ static struct http_server *open_http(struct job *j)
              w->tile_h, w->mullion_x, w->mullion_y, j->size, j->a.sampling, j->a.lod_error,
              (int)(tlen - 7), tf + 6);
     srv = http_open(j->a.http, info, hist);
+    if (srv && j->a.http_token && http_set_token(srv, j->a.http_token) < 0) {
+        http_close(srv);
+        srv = NULL;
+    }
 out:
     free(hist);
     free(tf);
@@ -1342,6 +1354,36 @@ static int publish_preview(struct job *j, int frame, int pass)
     return rc;
 }
 
+/* A record command from the control room may name only a file inside
+ * --out (the browser is not trusted with the file system): its path, a
+ * plain name (A-Z a-z 0-9 . _ -, not starting with '.'), becomes OUT/NAME.
+ * 0, or -1 with the refusal in err. */
+static int http_record_path(struct job *j, struct control_cmd *c, char *err, size_t n)
+{
+    if (c->kind != CONTROL_RECORD || !c->record)
+        return 0;
+    const char *s = c->record;
+    size_t len = strlen(s), ok = s[0] != '.' && len <= 255;
+    for (size_t i = 0; ok && i < len; i++)
+        ok = (s[i] >= 'a' && s[i] <= 'z') || (s[i] >= 'A' && s[i] <= 'Z') ||
+             (s[i] >= '0' && s[i] <= '9') || s[i] == '.' || s[i] == '_' || s[i] == '-';
+    if (!ok) {
+        snprintf(err, n, "field 'record': from the control room a file name in --out "
+                 "(A-Z a-z 0-9 . _ -, not starting with '.', at most 255), got \"%.200s\"", s);
+        return -1;
+    }
+    size_t cap = strlen(j->a.out) + len + 2;
+    char *p = malloc(cap);
+    if (!p) {
+        snprintf(err, n, "field 'record': no memory");
+        return -1;
+    }
+    snprintf(p, cap, "%s/%s", j->a.out, s);
+    free(c->record);
+    c->record = p;
+    return 0;
+}
+
 /*
  * The sync point of the live session (collective).  Rank 0 takes what the
  * channel holds (waiting for a first line when idle), validates each line,
@@ -1383,6 +1425,12 @@ static int sync_commands(struct job *j, int idle, int frame, int pass, int pictu
                 continue;
             }
             if (control_parse(j->queue[i], j->queue_len[i], &c, err, sizeof err) < 0) {
+                control_answer_error(err, answers[i], sizeof answers[i]);
+                continue;
+            }
+            if (j->queue_req[i] && j->queue_req[i] != FROM_KEYS &&
+                http_record_path(j, &c, err, sizeof err) < 0) {
+                control_cmd_free(&c);
                 control_answer_error(err, answers[i], sizeof answers[i]);
                 continue;
             }
@@ -1758,6 +1806,9 @@ int main(int argc, char **argv)
     }
     if (ok && j.rank == 0 && j.http) {
         fprintf(stderr, "brickwall-render: http on port %d\n", http_port(j.http));
+        if (http_token(j.http) && !j.a.http_token)   /* made here: the user needs it */
+            fprintf(stderr, "brickwall-render: http token %s (open http://HOST:%d/?token=%s)\n",
+                    http_token(j.http), http_port(j.http), http_token(j.http));
         fflush(stderr);
     }
     double t0 = bw_now();

@@ -439,6 +439,76 @@ static void test_events_and_close(void **state)
     assert_int_equal(gone.status, -1);
 }
 
+/* Beyond loopback a token is made and required on every path; loopback
+ * needs none unless one is set. */
+static void test_token(void **state)
+{
+    (void)state;
+    struct http_server *h = http_open("0.0.0.0:0", "{\"canvas\":[4,2]}", NULL);
+    assert_non_null(h);
+    const char *tok = http_token(h);
+    assert_non_null(tok);
+    assert_int_equal(strlen(tok), 32);
+    assert_int_equal(strspn(tok, "0123456789abcdef"), 32);
+    char tk[64], hdr[128], hdr2[128], path[128], wrong[128];
+    snprintf(tk, sizeof tk, "%s", tok);
+    snprintf(hdr, sizeof hdr, "Authorization: Bearer %s\r\n", tk);
+    snprintf(hdr2, sizeof hdr2, "X-Brickwall-Token: %s\r\n", tk);
+    snprintf(path, sizeof path, "/api/info?token=%s", tk);
+    snprintf(wrong, sizeof wrong, "/api/info?token=%.31sx", tk[31] == 'x' ? "0" : tk);
+    int port = http_port(h);
+    static const char *const paths[] = {"/", "/api/info", "/api/stats", "/api/preview",
+                                        "/api/events", "/api/histogram", "/nosuch"};
+    for (size_t i = 0; i < sizeof paths / sizeof *paths; i++) {
+        struct call c = get(port, "GET", paths[i], NULL, NULL);
+        assert_int_equal(c.status, 401);
+        assert_non_null(strstr(c.resp, "{\"error\":\"token: missing or wrong"));
+        free(c.resp);
+    }
+    struct call c = get(port, "POST", "/api/command", NULL, "{\"zoom\":2}");
+    assert_int_equal(c.status, 401);
+    free(c.resp);
+    c = get(port, "GET", "/api/info", "Authorization: Bearer 0123456789abcdef0123\r\n", NULL);
+    assert_int_equal(c.status, 401);
+    free(c.resp);
+    c = get(port, "GET", wrong, NULL, NULL);
+    assert_int_equal(c.status, 401);
+    free(c.resp);
+    const char *ok_headers[] = {hdr, hdr2, NULL};
+    for (int i = 0; i < 3; i++) {
+        c = get(port, "GET", ok_headers[i] ? "/api/info" : path, ok_headers[i], NULL);
+        assert_int_equal(c.status, 200);
+        assert_string_equal(c.resp, "{\"canvas\":[4,2]}");
+        free(c.resp);
+    }
+    c = get(port, "GET", "/nosuch", hdr, NULL);   /* with the token: the usual 404 */
+    assert_int_equal(c.status, 404);
+    free(c.resp);
+    http_close(h);
+
+    /* loopback: no token, until one is set; bad tokens are refused */
+    h = open_server();
+    port = http_port(h);
+    assert_null(http_token(h));
+    c = get(port, "GET", "/api/info", NULL, NULL);
+    assert_int_equal(c.status, 200);
+    free(c.resp);
+    assert_int_equal(http_set_token(h, "short"), -BW_EARG);
+    assert_non_null(strstr(bw_errmsg(), "--http-token: 5 characters"));
+    assert_int_equal(http_set_token(h, "0123456789abcdef/x"), -BW_EARG);
+    assert_non_null(strstr(bw_errmsg(), "character 16 is 0x2f"));
+    assert_null(http_token(h));
+    assert_int_equal(http_set_token(h, "my-wall.token_0123"), 0);
+    assert_string_equal(http_token(h), "my-wall.token_0123");
+    c = get(port, "GET", "/api/info", NULL, NULL);
+    assert_int_equal(c.status, 401);
+    free(c.resp);
+    c = get(port, "GET", "/api/info?token=my-wall.token_0123", NULL, NULL);
+    assert_int_equal(c.status, 200);
+    free(c.resp);
+    http_close(h);
+}
+
 int main(void)
 {
     const struct CMUnitTest tests[] = {
@@ -447,6 +517,7 @@ int main(void)
         cmocka_unit_test(test_order_and_overlong),
         cmocka_unit_test(test_preview_and_documents),
         cmocka_unit_test(test_events_and_close),
+        cmocka_unit_test(test_token),
     };
     return cmocka_run_group_tests(tests, scratch_setup, scratch_teardown);
 }

@@ -414,7 +414,6 @@ static enum MHD_Result on_request(void *cls, struct MHD_Connection *c, const cha
 {
     struct http_server *h = cls;
     struct conn *k = *con_cls;
-    (void)version;
     if (!k) {
         if (!(k = calloc(1, sizeof *k)))
             return MHD_NO;
@@ -430,6 +429,9 @@ static enum MHD_Result on_request(void *cls, struct MHD_Connection *c, const cha
         *upload_size = 0;
         return MHD_YES;
     }
+    if (!strcmp(version, MHD_HTTP_VERSION_1_1) &&
+        !MHD_lookup_connection_value(c, MHD_HEADER_KIND, MHD_HTTP_HEADER_HOST))
+        return respond_error(c, MHD_HTTP_BAD_REQUEST, "Host: missing (HTTP/1.1 requires it)");
     if (!has_token(c, h))
         return respond_error(c, MHD_HTTP_UNAUTHORIZED, "token: missing or wrong (this "
                              "session needs its token: header 'Authorization: Bearer "

@@ -5,7 +5,12 @@
 # the page and its editor's elements, /api/info, stats with a row per rank,
 # an orbit (200 {"ok":true}) seen on the event stream, refused commands
 # (400 with the console's error naming the field, a body over 16 MiB, a
-# two-line body), another Origin (403), 404/405, the console's own answers
+# two-line body), another Origin (403), 404/405, 19 malformed raw requests
+# (paths outside the API, other methods, record and snapshot paths leaving
+# --out, NUL and non-UTF-8 bytes, NaN and infinite numbers, garbage request
+# lines, no Host, a 64 KiB header, a bad Content-Length) each answered 4xx
+# with no file written outside --out and serving going on, a record from
+# the control room landing in --out, the console's own answers
 # beside HTTP ones (pipelined stats lines each answered in place), the
 # preview (1024x772 PNG equal to the box-filtered tiles of the last picture
 # with the bezels), the histogram (256 bins equal to those of the level

@@ -47,6 +47,77 @@ def check(ok, what):
         fails += 1
 
 
+def raw_status(port, data, timeout=30):
+    """Sends data (bytes, a whole request or garbage) and returns the status
+    of the answer, or None when the server closed without one."""
+    s = socket.create_connection(('127.0.0.1', port), timeout=timeout)
+    try:
+        s.sendall(data)
+        try:
+            s.shutdown(socket.SHUT_WR)
+        except OSError:
+            pass
+        buf = b''
+        while b'\r\n' not in buf:
+            d = s.recv(4096)
+            if not d:
+                break
+            buf += d
+    finally:
+        s.close()
+    m = re.match(rb'HTTP/1\.[01] (\d{3}) ', buf)
+    return int(m.group(1)) if m else None
+
+
+def post_raw(port, body):
+    if isinstance(body, str):
+        body = body.encode()
+    return (b'POST /api/command HTTP/1.1\r\nHost: 127.0.0.1:%d\r\nConnection: close\r\n'
+            b'Content-Length: %d\r\n\r\n' % (port, len(body))) + body
+
+
+def malformed(port, outdir):
+    """Fifteen and more malformed requests, each answered 4xx; nothing from
+    them reaches a file outside --out."""
+    host = b'Host: 127.0.0.1:%d\r\nConnection: close\r\n' % port
+    evil = '/tmp/bw_http_evil_%d.json' % os.getpid()
+    cases = [
+        ('path outside the API', b'GET /../../etc/passwd HTTP/1.1\r\n' + host + b'\r\n'),
+        ('dot-dot under /api', b'GET /api/preview/../../../etc/passwd HTTP/1.1\r\n' + host +
+         b'\r\n'),
+        ('a file name as a path', b'GET /index.html/x HTTP/1.1\r\n' + host + b'\r\n'),
+        ('DELETE', b'DELETE /api/command HTTP/1.1\r\n' + host + b'\r\n'),
+        ('PUT', b'PUT /api/stats HTTP/1.1\r\n' + host + b'Content-Length: 0\r\n\r\n'),
+        ('record outside --out', post_raw(port, json.dumps({'record': evil}))),
+        ('record up a directory', post_raw(port, '{"record":"../up.json"}')),
+        ('snapshot with a slash', post_raw(port, '{"snapshot":"a/b"}')),
+        ('snapshot up a directory', post_raw(port, '{"snapshot":"../x"}')),
+        ('a NUL byte', post_raw(port, b'{"zoom":\x002}')),
+        ('bytes that are not UTF-8', post_raw(port, b'{"snapshot":"\xff\xfe"}')),
+        ('an infinite number', post_raw(port, '{"zoom":1e999}')),
+        ('NaN', post_raw(port, '{"orbit":{"azimuth":NaN,"elevation":0}}')),
+        ('an empty body', post_raw(port, b'')),
+        ('a JSON array', post_raw(port, '[{"zoom":2}]')),
+        ('a request line of garbage', b'HELLO WORLD\r\n\r\n'),
+        ('HTTP/1.1 without Host', b'GET /api/info HTTP/1.1\r\nConnection: close\r\n\r\n'),
+        ('a 64 KiB header', b'GET /api/info HTTP/1.1\r\n' + host + b'X-Big: ' + b'a' * 65536 +
+         b'\r\n\r\n'),
+        ('a bad Content-Length', b'POST /api/command HTTP/1.1\r\n' + host +
+         b'Content-Length: -5\r\n\r\n{}'),
+    ]
+    bad = []
+    for what, data in cases:
+        st = raw_status(port, data)
+        if st is None or not 400 <= st < 500:
+            bad.append('%s: %s' % (what, st))
+    check(not bad and len(cases) >= 15,
+          '%d malformed requests each answered 4xx%s' % (len(cases),
+                                                       (': ' + '; '.join(bad)) if bad else ''))
+    check(not os.path.exists(evil) and not os.path.exists(os.path.join(outdir, '..', 'up.json')),
+          'no file written outside --out by a refused record')
+    return len(cases)
+
+
 class Renderer:
     def __init__(self, cmd):
         self.t_end = time.time() + DEADLINE
@@ -118,10 +189,11 @@ class Renderer:
         raise RuntimeError('picture %d not done before the deadline' % n)
 
     def wait_idle(self):
-        """Stats once no picture completes for 0.5 s."""
+        """Stats once no picture completes for 1.5 s (0.5 s was shorter than
+        a pass of 3 ranks on the loaded 2-core machine)."""
         a = self.stats()
         while time.time() < self.t_end:
-            time.sleep(0.5)
+            time.sleep(1.5)
             b = self.stats()
             if b['pictures'] == a['pictures'] and b['pictures'] > 0:
                 return b
@@ -289,6 +361,17 @@ def session(np_, store, out, info_tool, cmd):
     st, _, _ = r.request('/api/command')
     st2, _, _ = r.request('/nosuch')
     check(st == 405 and st2 == 404, 'GET /api/command: %d, GET /nosuch: %d' % (st, st2))
+    malformed(r.http, out)
+    # a record from the control room lands in --out, under the name given
+    st, ans = r.command({'record': 'from_http.json'})
+    st2, ans2 = r.command({'record': None})
+    check(st == 200 and st2 == 200 and os.path.isfile(os.path.join(out, 'from_http.json')),
+          'POST record "from_http.json": %d %s, then null: %d, written in --out' % (st, ans, st2))
+    st, _, body = r.request('/api/info')
+    st2, ans = r.command({'stats': True})
+    check(st == 200 and st2 == 200 and 'ranks' in ans,
+          'still serving after the malformed requests: GET /api/info %d, POST stats %d'
+          % (st, st2))
     # the console, when there is one, keeps its own answers
     if r.control:
         s = socket.create_connection(('127.0.0.1', r.control), timeout=30)

@@ -980,9 +980,13 @@ static void test_ert(void **state)
 }
 
 /* The kernel's opacity correction against -expm1(ratio * L) in double, from
- * tiny to saturating opacities and over ratios 1e-3..1e3: one sample of a
- * one-voxel volume, a table of equal entries, one pixel whose ray runs
- * along +z (|d| = 1); for the default kernel and the one-pixel one. */
+ * tiny to saturating opacities (alpha 1e-7 to 1 - 1e-6 per s0, and beyond)
+ * and over ratios 1e-3..1e3 (sampling 64 to 1/8 among them): one sample of
+ * a one-voxel volume, a table of equal entries, one pixel whose ray runs
+ * along +z (|d| = 1); for the default kernel and the one-pixel one.
+ * Expected: alpha within 4e-7 relative, and 1 - alpha within a float step
+ * (6e-8) plus that relative error, so an almost opaque sample still passes
+ * on the light it leaves. */
 static void test_alpha_accuracy(void **state)
 {
     (void)state;
@@ -1007,8 +1011,13 @@ static void test_alpha_accuracy(void **state)
     static const double Ls[] = {0.0, -1e-30, -3e-12, -1e-9, -2.5e-7, -1e-5,
                                 -3e-4, -0.01, -0.2, -0.3465, -0.3467, -0.5,
                                 -0.69314718, -1.0, -2.0, -4.4, -9.0, -17.0,
-                                -30.0, -100.0, TF_LMIN};
-    static const float ratios[] = {1.0f, 0.37f, 3.3f, 1e-3f, 1e3f};
+                                -30.0, -100.0, TF_LMIN,
+                                /* alpha 1e-7 and 1 - 1e-6 per s0 */
+                                -1.00000005e-7, -13.815510557964274};
+    /* sample lengths from sampling 64 (1/64 of s0) to 1/8 (8 s0), and
+     * beyond */
+    static const float ratios[] = {1.0f, 0.37f, 3.3f, 1e-3f, 1e3f, 0.015625f, 0.125f, 8.0f,
+                                   64.0f};
     struct bwcl *cls[2] = {ctx_for(BW_U16, 0), variant_ctx(BW_U16, 0, NULL)};
     for (int ci = 0; ci < 2; ci++) {
         double worst = 0;
@@ -1031,6 +1040,9 @@ static void test_alpha_accuracy(void **state)
                     worst = rel;
                 assert_true(rel <= 4e-7);
                 assert_true(fabs(px[2] - px[3]) <= 1e-7 * px[3]);
+                /* near 1 the transparency left, 1 - alpha, is what
+                 * compositing uses: exact to a float step there (2^-24) */
+                assert_true(fabs((1.0 - px[3]) - exp((double)x)) <= 6e-8 + 4e-7 * exp((double)x));
                 free(t.rgbl);
             }
         print_message("opacity correction (packet width %d): worst relative "
@@ -1728,6 +1740,102 @@ static void test_devcache_inflight_eviction(void **state)
     free(v.data);
 }
 
+/*
+ * 16-bit data under a TF window 10 values wide (30000..30010, the rainbow
+ * preset: opacity 0 to 1 across it): the kernel against the same sampled
+ * integral in double with the exact TF (tf_eval, not the table).  The
+ * volume rises 1.3 values a voxel along x, so the window spans 8 voxels.
+ * Expected: every pixel within 2e-3 (the 4096-entry table over the TF's own
+ * range puts 410 entries on each stored value; a table over the whole
+ * 0..65535 would put the window inside one entry, and the picture would be
+ * a step, which the partially transparent pixels counted below rule out).
+ */
+static void test_u16_narrow_window(void **state)
+{
+    (void)state;
+    NEED_CL();
+    enum { N = 16, PW = 40, PH = 32 };
+    struct vol v;
+    v.dims[0] = v.dims[1] = v.dims[2] = N;
+    v.spacing[0] = v.spacing[1] = v.spacing[2] = 1.0;
+    v.type = BW_U16;
+    uint16_t *d16 = malloc((size_t)N * N * N * sizeof *d16);
+    assert_non_null(d16);
+    for (int z = 0; z < N; z++)
+        for (int y = 0; y < N; y++)
+            for (int x = 0; x < N; x++)
+                d16[(z * N + y) * N + x] = (uint16_t)lround(29992 + 1.3 * x + 0.35 * y + 0.2 * z);
+    v.data = d16;
+    struct tf tf;
+    assert_int_equal(tf_parse("rainbow", &tf), 0);
+    tf_rescale(&tf, 30000, 30010);
+    struct tf_table t;
+    assert_int_equal(tf_table_build(&tf, BW_U16, 0, 65535, &t), 0);
+    struct bset s;
+    set_make(&s, &v, 8);
+    struct cam c;
+    double at[3] = {8, 8, 8}, eye[3] = {8 - 30.0, 8 - 21.0, 8 + 17.0}, vup[3] = {0, 0, 1};
+    cam_look(&c, eye, at, vup, 0.33, PW, PH);
+    bw_brick_params base;
+    struct look lk = {0.4f, 0.4f, 1.0f};   /* dz 0.4, s0 1: ratio 0.4 |d| */
+    params_base(&base, &c, &t, lk, 0, 0, PW, PH);
+    float *g = tile_alloc(PW, PH);
+    gpu_draw(ctx_for(BW_U16, 0), &s, &c, &t, &base, g);
+    double worst = 0;
+    int partial = 0;
+    for (int j = 0; j < PH; j++)
+        for (int i = 0; i < PW; i++) {
+            double X = ((double)i + 0.5) * base.ndc_sx - base.ndc_ax;
+            double Y = base.ndc_ay - ((double)j + 0.5) * base.ndc_sy;
+            double d[3], tin = 0, tout = INFINITY, dd = 0;
+            for (int a = 0; a < 3; a++) {
+                d[a] = (double)base.dir[a] + X * base.right[a] + Y * base.up[a];
+                dd += d[a] * d[a];
+                double t1 = (0 - (double)base.eye[a]) / d[a], t2 = (N - (double)base.eye[a]) / d[a];
+                tin = fmax(tin, fmin(t1, t2));
+                tout = fmin(tout, fmax(t1, t2));
+            }
+            double acc[4] = {0, 0, 0, 0}, ratio = 0.4 * sqrt(dd);
+            for (double k = ceil(tin / base.dz); tin < tout && k < ceil(tout / base.dz); k++) {
+                double u[3], f[3];
+                int i0[3];
+                for (int a = 0; a < 3; a++) {
+                    u[a] = (double)base.eye[a] + k * base.dz * d[a] - 0.5;
+                    u[a] = fmin(fmax(u[a], 0.0), N - 1.0);
+                    i0[a] = u[a] >= N - 1 ? N - 2 : (int)u[a];
+                    f[a] = u[a] - i0[a];
+                }
+                double val = 0;
+                for (int q = 0; q < 8; q++) {
+                    int dx = q & 1, dy = q >> 1 & 1, dzq = q >> 2;
+                    double w = (dx ? f[0] : 1 - f[0]) * (dy ? f[1] : 1 - f[1]) *
+                               (dzq ? f[2] : 1 - f[2]);
+                    val += w * d16[((i0[2] + dzq) * N + i0[1] + dy) * N + i0[0] + dx];
+                }
+                double rgba[4];
+                tf_eval(&tf, val, rgba);
+                double a = -expm1(ratio * log1p(-fmin(rgba[3], 1.0 - 1e-12)));
+                double w = (1 - acc[3]) * a;
+                for (int cc = 0; cc < 3; cc++)
+                    acc[cc] += w * rgba[cc];
+                acc[3] += w;
+            }
+            const float *px = g + 4 * (j * PW + i);
+            for (int cc = 0; cc < 4; cc++)
+                worst = fmax(worst, fabs(px[cc] - acc[cc]));
+            partial += acc[3] > 0.05 && acc[3] < 0.95;
+        }
+    print_message("u16 window 10 values wide: kernel vs float64 integral, max |diff| %.3g; "
+                  "%d of %d pixels partially transparent\n", worst, partial, PW * PH);
+    assert_true(worst <= 2e-3);
+    assert_true(partial > PW * PH / 10);
+    free(g);
+    tf_table_free(&t);
+    tf_free(&tf);
+    set_free(&s);
+    free(d16);
+}
+
 /* ------------------------------------------------------------------ */
 /* Sample positions far from the volume corner                         */
 
@@ -2037,6 +2145,7 @@ int main(void)
         cmocka_unit_test(test_axis_ray_on_face),
         cmocka_unit_test(test_looking_away),
         cmocka_unit_test(test_far_sample_positions),
+        cmocka_unit_test(test_u16_narrow_window),
         cmocka_unit_test(test_empty_rect),
         cmocka_unit_test(test_draw_checks),
         cmocka_unit_test(test_create_errors),

@@ -685,6 +685,64 @@ static void test_modes_against_reference(void **state)
     }
 }
 
+/*
+ * Views where methods fail, on walls of 20:1 and 1:20 (160x8 and 8x160
+ * canvases, Marschner-Lobb 41^3 in bricks of 16): the eye 0.001 outside
+ * the box, exactly on its outer face, inside a brick.  Expected: against
+ * the float64 reference at sampling 4, PSNR no more than 3 dB under what
+ * each case measured (the floors below), the summed opacity within 1% of
+ * the reference's (opacity correction holds at any view), and the wall
+ * drawn as 4 tiles bit-identical to one tile (the brick-local sample frame
+ * depends on the brick and the view, not the tile).
+ */
+static void test_extreme_views(void **state)
+{
+    (void)state;
+    struct store *s = make_store("marschner-lobb:41", 16);
+    struct tf tf = the_tf(s, "rainbow");
+    const struct cam cams[] = {
+        {"just outside", 0, 0, 0, 1, {-1e-3, 10.3, 25.1}, {30, 20.2, 18.7}},
+        {"on the face", 0, 0, 0, 1, {0.0, 12.7, 22.3}, {30, 20, 18}},
+        {"inside brick", 0, 0, 0, 1, {20.2, 21.7, 19.6}, {35, 30, 10}},
+    };
+    static const int walls[2][2] = {{160, 8}, {8, 160}};
+    /* PSNR (dB) measured, per camera and wall */
+    static const double measured[3][2] = {{37.2, 45.7}, {35.7, 41.1}, {40.4, 55.1}};
+    struct rset rs = R1;
+    rs.sampling = 4;
+    for (int c = 0; c < 3; c++)
+        for (int w = 0; w < 2; w++) {
+            int W = walls[w][0], H = walls[w][1];
+            struct view v;
+            make_view(s, &cams[c], W, H, &v);
+            struct image *ref = reference(s, &tf, &v, 0, 0, W, H, -1);
+            struct image *im = render(s, &tf, &v, 0, 0, W, H, &rs, NULL);
+            double p = psnr(im, ref);
+            print_message("%-13s %3dx%-3d PSNR %.1f dB, alpha sum %.3f ref %.3f\n", cams[c].name,
+                          W, H, p, alpha_sum(im), alpha_sum(ref));
+            if (p < measured[c][w] - 3.0)
+                fail_msg("%s %dx%d: %.1f dB, measured %.1f", cams[c].name, W, H, p,
+                         measured[c][w]);
+            assert_true(alpha_sum(ref) > 0.5);
+            assert_true(fabs(alpha_sum(im) - alpha_sum(ref)) <= 0.01 * alpha_sum(ref));
+            /* four tiles along the long side */
+            for (int t = 0; t < 4; t++) {
+                int x0 = w == 0 ? t * W / 4 : 0, y0 = w == 0 ? 0 : t * H / 4;
+                int tw = w == 0 ? W / 4 : W, th = w == 0 ? H : H / 4;
+                struct image *part = render(s, &tf, &v, x0, y0, tw, th, &rs, NULL);
+                for (int j = 0; j < th; j++)
+                    assert_memory_equal(part->rgba + 4 * (size_t)j * tw,
+                                        im->rgba + 4 * ((size_t)(y0 + j) * W + x0),
+                                        4 * (size_t)tw * sizeof *im->rgba);
+                image_free(part);
+            }
+            image_free(im);
+            image_free(ref);
+        }
+    tf_free(&tf);
+    store_close(s);
+}
+
 int main(void)
 {
     const struct CMUnitTest tests[] = {
@@ -693,6 +751,7 @@ int main(void)
         cmocka_unit_test(test_accuracy_against_reference),
         cmocka_unit_test(test_image_and_buffer_bricks),
         cmocka_unit_test(test_edge_cases),
+        cmocka_unit_test(test_extreme_views),
         cmocka_unit_test(test_empty_space_skipping),
         cmocka_unit_test(test_default_ert),
         cmocka_unit_test(test_pre_catches_thin_spike),

@@ -266,7 +266,7 @@ static int cmd_samples(int argc, char **argv)
     const struct store_meta *m = store_meta(s);
     double vlo, vhi, blo[3], bhi[3];
     store_value_range(s, &vlo, &vhi);
-    scene_fit_tf(&sc, vlo, vhi, 0);
+    scene_fit_tf(&sc, vlo, vhi, 0, m->input_type, NULL);
     oct_volume_box(lay, blo, bhi);
     struct tf_table tab = {0};
     struct cull_tf ctf = {0};

@@ -285,7 +285,7 @@ int main(int argc, char **argv)
         level = lay->nlevels - 1;
     double lo, hi, blo[3], bhi[3], w[3];
     store_value_range(s, &lo, &hi);
-    scene_fit_tf(&sc, lo, hi, 0);
+    scene_fit_tf(&sc, lo, hi, 0, m->input_type, NULL);
     struct tf_table tab;
     struct view v;
     oct_volume_box(lay, blo, bhi);

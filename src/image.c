@@ -196,10 +196,11 @@ struct png_rows {
 
 static int png_row(const struct png_rows *src, int y, unsigned char *row)
 {
+    size_t n = (size_t)src->w * 4 * (size_t)(src->bits / 8);
     if (src->fill)
         return src->fill(src->ctx, y, row);
     if (src->rgba8)
-        memcpy(row, src->rgba8 + (size_t)y * (size_t)src->w * 4, (size_t)src->w * 4);
+        memcpy(row, src->rgba8 + (size_t)y * n, n);
     else
         png_pack_row(src->im, y, src->bits, src->bg, row);
     return 0;
@@ -299,6 +300,28 @@ void image_to_rgba8(const struct image *im, const float bg[3], uint8_t *out)
 {
     for (int y = 0; y < im->h; y++)
         png_pack_row(im, y, 8, bg, out + (size_t)y * (size_t)im->w * 4);
+}
+
+void image_pack(const struct image *im, int bits, const float bg[3], uint8_t *out)
+{
+    size_t n = (size_t)im->w * 4 * (bits == 16 ? 2 : 1);
+    for (int y = 0; y < im->h; y++)
+        png_pack_row(im, y, bits == 16 ? 16 : 8, bg, out + (size_t)y * n);
+}
+
+int image_write_png_packed(const uint8_t *px, int w, int h, int bits, const char *path)
+{
+    if (px == NULL || w <= 0 || h <= 0 || (bits != 8 && bits != 16))
+        return bw_error(BW_EARG, "%s: bad %dx%d image of %d bits", path, w, h, bits);
+    struct png_rows src = {NULL, NULL, px, w, h, bits, NULL, NULL};
+    return write_png_rows(&src, path);
+}
+
+void image_to_half(const struct image *im, uint16_t *out)
+{
+    size_t n = (size_t)im->w * (size_t)im->h * 4;
+    for (size_t i = 0; i < n; i++)
+        out[i] = imath_float_to_half(im->rgba[i]);
 }
 
 int image_write_png_rgba8(const uint8_t *px, int w, int h, const char *path)
@@ -514,8 +537,10 @@ static int64_t exr_sink_write(exr_const_context_t ctxt, void *user,
 }
 
 /* Writes the EXR stream into sink (a new, empty file). */
-static int exr_write_stream(const struct image *im, struct exr_sink *sink,
-                            const char *path)
+/* The EXR of a float image im, or (im NULL) of w x h halves px (RGBA
+ * interleaved, from image_to_half). */
+static int exr_write_stream(const struct image *im, const uint16_t *px, int w, int h,
+                            struct exr_sink *sink, const char *path)
 {
     exr_context_initializer_t init = exr_init();
     exr_context_t ctx = NULL;
@@ -535,7 +560,7 @@ static int exr_write_stream(const struct image *im, struct exr_sink *sink,
         goto exr_fail;
     }
     if ((rv = exr_add_part(ctx, "rgba", EXR_STORAGE_SCANLINE, &part)) ||
-        (rv = exr_initialize_required_attr_simple(ctx, part, im->w, im->h,
+        (rv = exr_initialize_required_attr_simple(ctx, part, w, h,
                                                   EXR_COMPRESSION_ZIP)))
         goto exr_fail;
     for (int c = 0; c < 4; c++) {
@@ -551,12 +576,12 @@ static int exr_write_stream(const struct image *im, struct exr_sink *sink,
         goto exr_fail;
     if (lines <= 0)
         lines = EXR_LINES_MAX_DEFAULT;
-    planes = malloc((size_t)im->w * (size_t)lines * 4 * sizeof *planes);
+    planes = malloc((size_t)w * (size_t)lines * 4 * sizeof *planes);
     if (planes == NULL) {
         rc = bw_error(BW_ENOMEM, "%s: no memory for %d EXR lines", path, lines);
         goto out;
     }
-    for (int y = 0; y < im->h; y += lines) {
+    for (int y = 0; y < h; y += lines) {
         exr_chunk_info_t ci;
         size_t plane;
 
@@ -569,11 +594,11 @@ static int exr_write_stream(const struct image *im, struct exr_sink *sink,
         enc_live = 1;
         plane = (size_t)ci.width * (size_t)ci.height;
         for (int32_t r = 0; r < ci.height; r++) {
-            const float *p = im->rgba + (size_t)(ci.start_y + r) * im->w * 4;
-            for (int32_t x = 0; x < ci.width; x++, p += 4)
+            size_t o = (size_t)(ci.start_y + r) * (size_t)w * 4;
+            for (int32_t x = 0; x < ci.width; x++, o += 4)
                 for (int c = 0; c < 4; c++)
                     planes[c * plane + (size_t)r * ci.width + x] =
-                        imath_float_to_half(p[c]);
+                        im ? imath_float_to_half(im->rgba[o + c]) : px[o + c];
         }
         for (int k = 0; k < enc.channel_count; k++) {
             exr_coding_channel_info_t *ch = &enc.channels[k];
@@ -615,27 +640,38 @@ out:
     return rc;
 }
 
-int image_write_exr(const struct image *im, const char *path)
+static int write_exr(const struct image *im, const uint16_t *px, int w, int h,
+                     const char *path)
 {
     char tmp[4096];
-    int rc;
-
-    if (im == NULL || im->rgba == NULL)
-        return bw_error(BW_EARG, "%s: no image", path);
-    rc = tmp_name(path, tmp, sizeof tmp);
+    int rc = tmp_name(path, tmp, sizeof tmp);
     if (rc != 0)
         return rc;
     struct exr_sink sink = {open(tmp, O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0666), 0};
     if (sink.fd < 0)
         return bw_error(BW_EIO, "%s: cannot create '%s': %s", path, tmp,
                         strerror(errno));
-    rc = exr_write_stream(im, &sink, path);
+    rc = exr_write_stream(im, px, w, h, &sink, path);
     if (close(sink.fd) != 0 && rc == 0)
         rc = bw_error(BW_EIO, "%s: close failed: %s", path, strerror(errno));
     if (rc == 0)
         return tmp_commit(tmp, path);
     unlink(tmp);
     return rc;
+}
+
+int image_write_exr(const struct image *im, const char *path)
+{
+    if (im == NULL || im->rgba == NULL)
+        return bw_error(BW_EARG, "%s: no image", path);
+    return write_exr(im, NULL, im->w, im->h, path);
+}
+
+int image_write_exr_half(const uint16_t *px, int w, int h, const char *path)
+{
+    if (px == NULL || w <= 0 || h <= 0)
+        return bw_error(BW_EARG, "%s: bad %dx%d image", path, w, h);
+    return write_exr(NULL, px, w, h, path);
 }
 
 /* Converts one decoded plane of n values of type t into channel c. */

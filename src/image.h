@@ -27,6 +27,18 @@ int image_write_png(const struct image *im, const char *path, int bits,
 /* Composites im over bg and quantises to 8-bit RGBA exactly as
  * image_write_png(im, ..., 8, bg) does; out holds w*h*4 bytes. */
 void image_to_rgba8(const struct image *im, const float bg[3], uint8_t *out);
+/* Composites im over bg and quantises to bits (8 or 16) RGBA exactly as
+ * image_write_png(im, ..., bits, bg) does (16 bits: big-endian words, as
+ * PNG stores them); out holds w*h*4*(bits/8) bytes. */
+void image_pack(const struct image *im, int bits, const float bg[3], uint8_t *out);
+/* Writes a buffer from image_pack() as the PNG image_write_png() would have
+ * written from the image, atomically.  0 or -BW_EIO / -BW_EARG. */
+int image_write_png_packed(const uint8_t *px, int w, int h, int bits, const char *path);
+/* im as half floats, RGBA interleaved (w*h*4 values), as EXR stores them. */
+void image_to_half(const struct image *im, uint16_t *out);
+/* Writes halves from image_to_half() as the EXR image_write_exr() would
+ * have written from the image, atomically.  0 or -BW_EIO / -BW_EARG. */
+int image_write_exr_half(const uint16_t *px, int w, int h, const char *path);
 /* Writes an 8-bit RGBA buffer (w*h*4 bytes, row 0 at the top) as a PNG,
  * atomically.  0 or -BW_EIO / -BW_EARG with message. */
 int image_write_png_rgba8(const uint8_t *px, int w, int h, const char *path);

@@ -388,16 +388,27 @@ struct job {
     struct fetcher *fetch;
     struct dist_mem *mem;
     struct renderer *r;
-    /* Tile memory: a batch frame drawn in one pass (no --progressive,
-     * --frame-budget or --control) renders every tile into the one float
-     * image `work` and writes it at once, keeping only an 8-bit copy per
-     * own tile when there is a mosaic (rgba8); otherwise each own tile has
-     * its float image in `tiles` until the pass is published. */
-    struct image **tiles;    /* per tile index; only this rank's are allocated */
+    /* Tile memory: every tile is rendered into the one float image `work`.
+     * A batch frame drawn in one pass (no --progressive, --frame-budget or
+     * live session: "direct") writes it at once, keeping only an 8-bit
+     * copy per own tile when there is a mosaic (rgba8).  Otherwise the
+     * pass must be complete on every rank before it is published, so each
+     * own tile waits in the compact form its files take: held[t], packed
+     * as the PNG stores it (8 or 16 bits), half[t] with --exr, and an
+     * 8-bit copy in rgba8[t] only where held is 16-bit and the mosaic or
+     * a live session needs one.  The buffers are made once and reused by
+     * every pass and frame.  Per rank, over T own tile pixels and P pixels
+     * of one tile: 16 P (work) + T x (4, or 8 with --png16; + 8 with
+     * --exr; + 4 with --png16 and a mosaic or live session; + 4 in a live
+     * session: shown) + 16 P / motion_scale^2 (coarse, live) bytes, plus
+     * one band of the mosaic on rank 0 and the device's tile buffers. */
     struct image *work;
-    uint8_t **rgba8;         /* per own tile, with --mosaic in batch mode */
+    uint8_t **held;          /* per own tile, not direct: the pass's PNG bytes */
+    uint16_t **half;         /* per own tile, not direct, with --exr */
+    uint8_t **rgba8;         /* per own tile, 8-bit RGBA (see above) */
     struct image *coarse;    /* the pass drawn at 1/motion_scale density */
     uint8_t **shown;         /* per own tile: 8-bit RGBA of the last whole pass */
+    int have_shown;          /* shown holds a pass (one was published) */
     int mosaic_w, mosaic_h;  /* the --mosaic picture (streamed: write_mosaic) */
     FILE *stats;             /* rank 0: the --stats file, a row per rank and pass */
     char *rows;              /* this rank's rows not yet gathered */
@@ -651,6 +662,41 @@ static int write_tile(struct job *j, const struct image *im, int col, int row, i
     return 0;
 }
 
+/* Writes own tile t as held (render_pass with defer) as the files of pass
+ * `pass` of frame `frame`: the same bytes write_tile() writes from the
+ * float image. */
+static int write_held(struct job *j, int t, int frame, int pass, int final)
+{
+    const struct args *a = &j->a;
+    const struct wall *w = &j->sc.wall;
+    int col = t % w->cols, row = t / w->cols, bits = a->png16 ? 16 : 8;
+    char path[4096];
+    int rc;
+    if (a->progressive && pass >= 0) {
+        snprintf(path, sizeof path, "%s/tile_c%d_r%d_%05d_p%d.png", a->out, col, row, frame,
+                 pass);
+        if ((rc = image_write_png_packed(j->held[t], w->tile_w, w->tile_h, bits, path)) < 0)
+            return rc;
+    }
+    if (final) {
+        scene_tile_path(path, sizeof path, a->out, col, row, frame, "png");
+        if ((rc = image_write_png_packed(j->held[t], w->tile_w, w->tile_h, bits, path)) < 0)
+            return rc;
+        if (a->exr) {
+            scene_tile_path(path, sizeof path, a->out, col, row, frame, "exr");
+            if ((rc = image_write_exr_half(j->half[t], w->tile_w, w->tile_h, path)) < 0)
+                return rc;
+        }
+    }
+    return 0;
+}
+
+/* Own tile t as 8-bit RGBA (the mosaic's and the live session's copy). */
+static const uint8_t *tile_rgba8(const struct job *j, int t)
+{
+    return j->rgba8 ? j->rgba8[t] : j->held[t];
+}
+
 /* Copies the coarse pass (1/step density) into the full tile, each coarse
  * pixel covering step x step pixels. */
 static void upsample(const struct image *c, int step, struct image *out)
@@ -664,9 +710,10 @@ static void upsample(const struct image *c, int step, struct image *out)
 
 /*
  * Renders one pass of frame `frame` on this rank's tiles (pass < 0: the
- * fixed --level; step > 1: at 1/step density) into j->tiles and appends
- * the stats row.  Writes the files unless `defer` (the live session writes
- * once every rank has finished the pass).  Returns 0, RENDER_ABORTED, or a
+ * fixed --level; step > 1: at 1/step density), tile by tile through
+ * j->work, and appends the stats row.  Writes the files at once, or with
+ * `defer` keeps each tile compact in j->held (and j->half, j->rgba8) for
+ * write_held() once every rank has finished the pass.  Returns 0, RENDER_ABORTED, or a
  * negative error.
  */
 static int render_pass(struct job *j, int frame, const struct view *v, int pass, int step,
@@ -687,7 +734,7 @@ static int render_pass(struct job *j, int frame, const struct view *v, int pass,
         int col = t % w->cols, row = t / w->cols;
         int64_t x0, y0;
         wall_tile_origin(w, col, row, &x0, &y0);
-        struct image *im = j->tiles[t] ? j->tiles[t] : j->work;
+        struct image *im = j->work;
         if (pass < 0) {
             rc = renderer_tile(j->r, v, x0, y0, im, &st);
         } else if (step > 1) {
@@ -711,8 +758,16 @@ static int render_pass(struct job *j, int frame, const struct view *v, int pass,
         double tw = bw_now();
         if (!defer && (rc = write_tile(j, im, col, row, frame, pass, final)) < 0)
             return rc;
-        if (j->rgba8 && final)
+        if (defer) {
+            /* every pass may turn out final (--frame-budget decides after it) */
+            image_pack(im, a->png16 ? 16 : 8, a->bg, j->held[t]);
+            if (j->half)
+                image_to_half(im, j->half[t]);
+            if (j->rgba8)
+                image_to_rgba8(im, a->bg, j->rgba8[t]);
+        } else if (j->rgba8 && final) {
             image_to_rgba8(im, a->bg, j->rgba8[t]);
+        }
         write_s += bw_now() - tw;
         /* a progress line for long frames (rank 0's tiles stand for all) */
         double el = bw_now() - t0;
@@ -846,7 +901,7 @@ static int render_frame(struct job *j, int frame)
         int final = p == last || stop;
         for (int t = 0; t < w->cols * w->rows; t++)
             if (j->tile_owner[t] == j->rank &&
-                (rc = write_tile(j, j->tiles[t], t % w->cols, t / w->cols, frame, p, final)) < 0)
+                (rc = write_held(j, t, frame, p, final)) < 0)
                 return rc;
         if (final)
             break;
@@ -870,10 +925,7 @@ struct mosaic_src {
 static void own_tile(struct job *j, int t, uint8_t *px)
 {
     const struct wall *w = &j->sc.wall;
-    if (j->rgba8)
-        memcpy(px, j->rgba8[t], (size_t)w->tile_w * (size_t)w->tile_h * 4);
-    else
-        image_to_rgba8(j->tiles[t], j->a.bg, px);
+    memcpy(px, tile_rgba8(j, t), (size_t)w->tile_w * (size_t)w->tile_h * 4);
 }
 
 /* Takes tiles up to (not including) index end: rank 0 receives or copies
@@ -1175,7 +1227,7 @@ static int write_snapshot(struct job *j, const char *name)
 {
     const struct wall *w = &j->sc.wall;
     for (int t = 0; t < w->cols * w->rows; t++) {
-        if (j->tile_owner[t] != j->rank || !j->shown[t])
+        if (j->tile_owner[t] != j->rank || !j->have_shown)
             continue;
         char path[4096];
         snprintf(path, sizeof path, "%s/%s_c%d_r%d.png", j->a.out, name, t % w->cols,
@@ -1194,10 +1246,9 @@ static int keep_shown(struct job *j)
     for (int t = 0; t < w->cols * w->rows; t++) {
         if (j->tile_owner[t] != j->rank)
             continue;
-        if (!j->shown[t] && !(j->shown[t] = malloc((size_t)w->tile_w * (size_t)w->tile_h * 4)))
-            return bw_error(BW_ENOMEM, "no memory for a %dx%d tile", w->tile_w, w->tile_h);
-        image_to_rgba8(j->tiles[t], j->a.bg, j->shown[t]);
+        memcpy(j->shown[t], tile_rgba8(j, t), (size_t)w->tile_w * (size_t)w->tile_h * 4);
     }
+    j->have_shown = 1;
     return 0;
 }
 
@@ -1580,8 +1631,7 @@ static int steer_session(struct job *j)
     if ((rc = steer_init(&j->st, &j->sc.cam, vlo, vhi, w->view_angle, wall_canvas_w(w),
                          wall_canvas_h(w), a->sampling, a->lod_error, &a->clip)) < 0)
         return rc;
-    if (!(j->shown = calloc((size_t)(w->cols * w->rows), sizeof *j->shown)) ||
-        (a->motion_scale > 1 && !(j->coarse = image_new(w->tile_w, w->tile_h))))
+    if (a->motion_scale > 1 && !(j->coarse = image_new(w->tile_w, w->tile_h)))
         return bw_error(BW_ENOMEM, "no memory");
     renderer_set_abort(j->r, stop_hook, j);
     j->t_start = bw_now();
@@ -1621,8 +1671,7 @@ static int steer_session(struct job *j)
             if (!any) {
                 for (int t = 0; t < w->cols * w->rows; t++)
                     if (j->tile_owner[t] == j->rank &&
-                        (rc = write_tile(j, j->tiles[t], t % w->cols, t / w->cols, frame, p,
-                                         final)) < 0)
+                        (rc = write_held(j, t, frame, p, final)) < 0)
                         return rc;
                 if ((rc = keep_shown(j)) < 0 || (rc = flush_stats(j)) < 0 ||
                     (a->http && (rc = publish_preview(j, frame, p)) < 0) ||
@@ -1660,19 +1709,15 @@ static int steer_session(struct job *j)
 static void close_job(struct job *j)
 {
     int ntiles = j->sc.wall.cols * j->sc.wall.rows;
-    if (j->tiles)
-        for (int t = 0; t < ntiles; t++)
-            image_free(j->tiles[t]);
-    if (j->rgba8)
-        for (int t = 0; t < ntiles; t++)
-            free(j->rgba8[t]);
-    free(j->rgba8);
+    void **per_tile[4] = {(void **)j->held, (void **)j->half, (void **)j->rgba8,
+                          (void **)j->shown};
+    for (int k = 0; k < 4; k++) {
+        if (per_tile[k])
+            for (int t = 0; t < ntiles; t++)
+                free(per_tile[k][t]);
+        free(per_tile[k]);
+    }
     image_free(j->work);
-    if (j->shown)
-        for (int t = 0; t < ntiles; t++)
-            free(j->shown[t]);
-    free(j->shown);
-    free(j->tiles);
     image_free(j->coarse);
     renderer_destroy(j->r);
     lod_cut_free(&j->cut);
@@ -1702,24 +1747,40 @@ static void close_job(struct job *j)
         fclose(j->stats);
 }
 
-static int alloc_images(struct job *j)
+/* Per own tile of j, a buffer of n bytes in (*v)[t]; 0 or -BW_ENOMEM. */
+static int per_own_tile(struct job *j, void ***v, size_t n)
 {
     const struct wall *w = &j->sc.wall;
     int ntiles = w->cols * w->rows;
+    if (!(*v = calloc((size_t)ntiles, sizeof **v)))
+        return bw_error(BW_ENOMEM, "no memory");
+    for (int t = 0; t < ntiles; t++)
+        if (j->tile_owner[t] == j->rank && !((*v)[t] = malloc(n)))
+            return bw_error(BW_ENOMEM, "no memory for a %dx%d tile (%zu bytes)", w->tile_w,
+                            w->tile_h, n);
+    return 0;
+}
+
+/* The tile memory of the job's mode (struct job). */
+static int alloc_images(struct job *j)
+{
+    const struct wall *w = &j->sc.wall;
     const struct args *a = &j->a;
     int direct = !a->progressive && !(a->frame_budget_ms > 0) && !a->live;
-    if (!(j->tiles = calloc((size_t)ntiles, sizeof *j->tiles)))
-        return bw_error(BW_ENOMEM, "no memory");
-    if (direct && (!(j->work = image_new(w->tile_w, w->tile_h)) ||
-                   (a->mosaic && !(j->rgba8 = calloc((size_t)ntiles, sizeof *j->rgba8)))))
+    size_t px = (size_t)w->tile_w * (size_t)w->tile_h;
+    int rc;
+    if (!(j->work = image_new(w->tile_w, w->tile_h)))
         return bw_error(BW_ENOMEM, "no memory for a %dx%d tile", w->tile_w, w->tile_h);
-    for (int t = 0; t < ntiles; t++) {
-        if (j->tile_owner[t] != j->rank)
-            continue;
-        if (!direct && !(j->tiles[t] = image_new(w->tile_w, w->tile_h)))
-            return bw_error(BW_ENOMEM, "no memory for a %dx%d tile", w->tile_w, w->tile_h);
-        if (j->rgba8 && !(j->rgba8[t] = malloc((size_t)w->tile_w * (size_t)w->tile_h * 4)))
-            return bw_error(BW_ENOMEM, "no memory for a %dx%d tile", w->tile_w, w->tile_h);
+    if (direct) {
+        if (a->mosaic && (rc = per_own_tile(j, (void ***)&j->rgba8, px * 4)) < 0)
+            return rc;
+    } else {
+        if ((rc = per_own_tile(j, (void ***)&j->held, px * (a->png16 ? 8 : 4))) < 0 ||
+            (a->exr && (rc = per_own_tile(j, (void ***)&j->half, px * 4 * sizeof **j->half)) < 0) ||
+            (a->png16 && (a->mosaic || a->live) &&
+             (rc = per_own_tile(j, (void ***)&j->rgba8, px * 4)) < 0) ||
+            (a->live && (rc = per_own_tile(j, (void ***)&j->shown, px * 4)) < 0))
+            return rc;
     }
     if (j->a.mosaic && j->rank == 0) {
         int64_t mw = j->a.bezels ? wall_canvas_w(w) : (int64_t)w->cols * w->tile_w;

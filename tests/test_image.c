@@ -815,10 +815,64 @@ static void test_new_sizes(void **state)
     image_free(NULL);
 }
 
+static void assert_same_file(const char *a, const char *b)
+{
+    size_t na, nb;
+    unsigned char *pa = slurp(a, &na), *pb = slurp(b, &nb);
+    assert_non_null(pa);
+    assert_non_null(pb);
+    if (na != nb || memcmp(pa, pb, na) != 0)
+        fail_msg("%s (%zu bytes) and %s (%zu bytes) differ", a, na, b, nb);
+    free(pa);
+    free(pb);
+}
+
+/* The compact forms a held tile keeps (image_pack, image_to_half) write
+ * the same files, byte for byte, as the float image they came from: 8 and
+ * 16 bits over a background, and EXR halves, on values that round in every
+ * direction (out of range, NaN, tiny, half's largest). */
+static void test_compact_forms_same_bytes(void **state)
+{
+    (void)state;
+    const int w = 37, h = 11;
+    struct image *im = image_new(w, h);
+    assert_non_null(im);
+    const float odd[] = {-0.5f, 0.0f, 1e-8f, 0.5f / 255, 0.5f / 65535, 0.3333f, 1.0f, 2.5f,
+                         65504.0f, 1e6f, NAN};
+    for (int i = 0; i < w * h * 4; i++)
+        im->rgba[i] = i % 7 == 0 ? odd[(i / 7) % 11] : (float)((i * 2654435761u) % 10007) / 10007.0f;
+    const float bg[3] = {0.1f, 0.5f, 0.9f};
+    uint8_t *px = malloc((size_t)w * h * 8);
+    uint16_t *half = malloc((size_t)w * h * 4 * sizeof *half);
+    assert_non_null(px);
+    assert_non_null(half);
+    for (int bits = 8; bits <= 16; bits += 8) {
+        assert_int_equal(image_write_png(im, spath("f.png"), bits, bg), 0);
+        image_pack(im, bits, bg, px);
+        assert_int_equal(image_write_png_packed(px, w, h, bits, spath("p.png")), 0);
+        assert_same_file(spath("f.png"), spath("p.png"));
+    }
+    uint8_t *px8 = malloc((size_t)w * h * 4);
+    assert_non_null(px8);
+    image_to_rgba8(im, bg, px8);
+    image_pack(im, 8, bg, px);
+    assert_memory_equal(px, px8, (size_t)w * h * 4);
+    assert_int_equal(image_write_exr(im, spath("f.exr")), 0);
+    image_to_half(im, half);
+    assert_int_equal(image_write_exr_half(half, w, h, spath("p.exr")), 0);
+    assert_same_file(spath("f.exr"), spath("p.exr"));
+    assert_int_equal(image_write_png_packed(px, w, h, 12, spath("x.png")), -BW_EARG);
+    free(px);
+    free(px8);
+    free(half);
+    image_free(im);
+}
+
 int main(void)
 {
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(test_png8_roundtrip),
+        cmocka_unit_test(test_compact_forms_same_bytes),
         cmocka_unit_test(test_png16_roundtrip),
         cmocka_unit_test(test_png_background_exact),
         cmocka_unit_test(test_png_row_order),

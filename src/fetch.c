@@ -45,6 +45,18 @@ struct fetcher {
     struct inflight lost[FETCH_LOST];
     int nlost;
     int64_t *stand;                      /* see the file comment; NULL: none yet */
+    /* prefetch by coherence (fetch.h): the prediction and how far it got */
+    int64_t *next, nnext, next_cap, next_cursor;
+    uint8_t *ahead_of_need;              /* per brick: 1 = prefetched, not yet used */
+    int per_poll;
+    void (*pf_hook)(void *ctx, int64_t id);
+    void *pf_ctx;
+    /* owner readahead (fetch.h): the plan sorted by walk position, the
+     * bytes up to each entry, how far it is hinted, and the polls so far */
+    struct ra_entry { float pos; int64_t id; } *ra;
+    int64_t *ra_cum, ra_n, ra_cap, ra_cursor, ra_own, ticks;
+    uint8_t *ra_mark;                    /* per brick, while deduplicating */
+    int ra_on;
     int fail_rc;                         /* last acquire failure not a damage */
 };
 
@@ -134,6 +146,11 @@ void fetcher_destroy(struct fetcher *f)
     if (f->nlost == 0)
         ramcache_destroy(f->rc);
     free(f->list);
+    free(f->next);
+    free(f->ra);
+    free(f->ra_cum);
+    free(f->ra_mark);
+    free(f->ahead_of_need);
     free(f->stand);
     free(f);
 }
@@ -288,6 +305,10 @@ static const void *acquire(void *ctx, int64_t id)
         const struct store_brick *hb = store_brick(f->s, id);
         f->st.ram_hits++;
         f->st.ram_hit_bytes += hb ? hb->size : 0;
+        if (f->ahead_of_need && f->ahead_of_need[id]) {
+            f->ahead_of_need[id] = 0;
+            f->st.prefetch_used_bytes += hb ? hb->size : 0;
+        }
         return p;
     }
     const struct store_brick *b = store_brick(f->s, id);
@@ -300,6 +321,8 @@ static const void *acquire(void *ctx, int64_t id)
         return NULL;
     }
     f->st.ram_misses++;
+    if (f->ahead_of_need)
+        f->ahead_of_need[id] = 0;   /* prefetched and evicted unused: not a use */
     p = ramcache_alloc(f->rc, id, (size_t)b->size);
     if (!p && f->nahead > 0) {
         drain(f);            /* prefetched bricks hold the budget: give it back */
@@ -363,10 +386,220 @@ static int stand_in(void *ctx, int64_t id, int64_t *anc)
     return 0;
 }
 
+/* Hints the plan's next bricks (fetch.h: the window ahead of this rank's
+ * position). */
+static void readahead_step(struct fetcher *f)
+{
+    if (f->ra_cursor >= f->ra_n)
+        return;
+    double frac = f->ra_own > 0 ? (double)f->ticks / (double)f->ra_own : 2.0;
+    /* first entry past the current position */
+    int64_t lo = 0, hi = f->ra_n;
+    while (lo < hi) {
+        int64_t mid = lo + (hi - lo) / 2;
+        if (f->ra[mid].pos <= frac)
+            lo = mid + 1;
+        else
+            hi = mid;
+    }
+    /* the end of the window: cum[end] <= cum[lo] + window */
+    int64_t limit = f->ra_cum[lo] + FETCH_RA_WINDOW, end = lo;
+    hi = f->ra_n;
+    while (end < hi) {
+        int64_t mid = end + (hi - end + 1) / 2;
+        if (f->ra_cum[mid] <= limit)
+            end = mid;
+        else
+            hi = mid - 1;
+    }
+    if (end <= f->ra_cursor ||
+        (end < f->ra_n && f->ra_cum[end] - f->ra_cum[f->ra_cursor] < FETCH_RA_BATCH))
+        return;
+    int64_t k = end - f->ra_cursor;
+    int64_t *ids = malloc(sizeof *ids * (size_t)k);
+    if (!ids)
+        return;
+    for (int64_t i = 0; i < k; i++)
+        ids[i] = f->ra[f->ra_cursor + i].id;
+    f->st.readahead_bytes += (uint64_t)store_advise(f->s, ids, k);
+    free(ids);
+    f->ra_cursor = end;
+}
+
+static int ra_cmp(const void *a, const void *b)
+{
+    const struct ra_entry *x = a, *y = b;
+    if (x->pos != y->pos)
+        return x->pos < y->pos ? -1 : 1;
+    return x->id < y->id ? -1 : x->id > y->id;
+}
+
+int fetcher_readahead(struct fetcher *f, const int64_t *ids, const float *pos, int64_t n,
+                      int64_t own_bricks)
+{
+    f->ra_n = f->ra_cursor = f->ticks = 0;
+    if (!f->ra_on)
+        return 0;
+    f->ra_own = own_bricks;
+    if (n == 0)
+        return 0;
+    if (n > f->ra_cap) {
+        struct ra_entry *e = realloc(f->ra, sizeof *e * (size_t)n);
+        if (e)
+            f->ra = e;
+        int64_t *c = e ? realloc(f->ra_cum, sizeof *c * (size_t)(n + 1)) : NULL;
+        if (!c)
+            return bw_error(BW_ENOMEM, "fetch: no memory to plan readahead of %lld bricks",
+                            (long long)n);
+        f->ra_cum = c;
+        f->ra_cap = n;
+    }
+    for (int64_t i = 0; i < n; i++)
+        f->ra[i] = (struct ra_entry){pos[i], ids[i]};
+    qsort(f->ra, (size_t)n, sizeof *f->ra, ra_cmp);
+    /* one entry per brick: its earliest position (sorted first) */
+    if (!f->ra_mark && !(f->ra_mark = calloc((size_t)store_layout(f->s)->nbricks, 1)))
+        return bw_error(BW_ENOMEM, "fetch: no memory to plan readahead");
+    int64_t m = 0;
+    for (int64_t i = 0; i < n; i++)
+        if (!f->ra_mark[f->ra[i].id]) {
+            f->ra_mark[f->ra[i].id] = 1;
+            f->ra[m++] = f->ra[i];
+        }
+    for (int64_t i = 0; i < m; i++)
+        f->ra_mark[f->ra[i].id] = 0;
+    f->ra_cum[0] = 0;
+    for (int64_t i = 0; i < m; i++) {
+        const struct store_brick *b = store_brick(f->s, f->ra[i].id);
+        f->ra_cum[i + 1] = f->ra_cum[i] + (b ? (int64_t)b->size : 0);
+    }
+    f->ra_n = m;
+    readahead_step(f);
+    return 0;
+}
+
 static void poll_remote(void *ctx)
 {
     struct fetcher *f = ctx;
-    f->remote.poll(f->remote.ctx);
+    if (f->has_remote && f->remote.poll)
+        f->remote.poll(f->remote.ctx);
+    f->ticks++;
+    if (f->ra_n > 0)
+        readahead_step(f);
+    if (f->per_poll > 0)
+        fetcher_prefetch(f, f->per_poll);
+}
+
+int fetcher_predict(struct fetcher *f, const int64_t *ids, int64_t n)
+{
+    f->nnext = f->next_cursor = 0;
+    if (n > f->next_cap) {
+        int64_t *p = realloc(f->next, sizeof *p * (size_t)n);
+        if (!p)
+            return bw_error(BW_ENOMEM, "fetch: no memory to predict %lld bricks", (long long)n);
+        f->next = p;
+        f->next_cap = n;
+    }
+    if (!f->ahead_of_need) {
+        int64_t nb = store_layout(f->s)->nbricks;
+        if (!(f->ahead_of_need = calloc((size_t)nb, 1)))
+            return bw_error(BW_ENOMEM, "fetch: no memory for %lld prefetch marks", (long long)nb);
+    }
+    if (n > 0)
+        memcpy(f->next, ids, sizeof *ids * (size_t)n);
+    f->nnext = n;
+    return 0;
+}
+
+void fetcher_predict_cancel(struct fetcher *f)
+{
+    f->nnext = f->next_cursor = 0;
+}
+
+int64_t fetcher_predict_left(const struct fetcher *f)
+{
+    return f->nnext - f->next_cursor;
+}
+
+void fetcher_set_prefetch_per_poll(struct fetcher *f, int n)
+{
+    f->per_poll = n > 0 ? n : 0;
+}
+
+void fetcher_set_readahead(struct fetcher *f, int on)
+{
+    f->ra_on = on != 0;
+    if (!f->ra_on)
+        f->ra_n = f->ra_cursor = 0;
+}
+
+void fetcher_set_prefetch_hook(struct fetcher *f, void (*hook)(void *ctx, int64_t id), void *ctx)
+{
+    f->pf_hook = hook;
+    f->pf_ctx = ctx;
+}
+
+/* Reads brick id (not cached, not damaged) ahead of need into a spare
+ * entry: 1 done, 0 no room (stop for now), -1 failed (skip it: the
+ * acquire() that needs it will try again and report). */
+static int prefetch_one(struct fetcher *f, int64_t id, const struct store_brick *b)
+{
+    int local = is_local(f, b);
+    if (!local && f->nlost + f->nahead + 1 >= FETCH_LOST)
+        return 0;
+    void *p = ramcache_alloc_spare(f->rc, id, (size_t)b->size);
+    if (!p)
+        return 0;
+    double t0 = bw_now();
+    int rc;
+    if (local) {
+        rc = store_read_brick(f->s, id, p, (size_t)b->size);
+        f->st.local_reads++;
+        f->st.local_bytes += b->size;
+        f->st.local_s += bw_now() - t0;
+    } else {
+        int h = f->remote.start(f->remote.ctx, id, p, (size_t)b->size);
+        rc = h < 0 ? h : f->remote.wait(f->remote.ctx, h);
+        if (h >= 0 && rc < 0 && park(f, (struct inflight){id, h, p}))
+            return -1;      /* the Get may still write p: p stays pinned */
+        if (rc == 0)
+            rc = store_check_brick(f->s, id, p);
+        f->st.remote_gets++;
+        f->st.remote_bytes += b->size;
+        f->st.remote_s += bw_now() - t0;
+    }
+    if (rc < 0) {
+        ramcache_drop(f->rc, id);
+        bw_errclear();      /* not this frame's failure: acquire() reports it */
+        return -1;
+    }
+    ramcache_unpin(f->rc, id);
+    f->ahead_of_need[id] = 1;
+    f->st.prefetch_bricks++;
+    f->st.prefetch_bytes += b->size;
+    if (f->pf_hook)
+        f->pf_hook(f->pf_ctx, id);
+    return 1;
+}
+
+int64_t fetcher_prefetch(struct fetcher *f, int64_t max)
+{
+    int64_t done = 0;
+    while (done < max && f->next_cursor < f->nnext) {
+        int64_t id = f->next[f->next_cursor];
+        const struct store_brick *b = store_brick(f->s, id);
+        if (!b || ramcache_contains(f->rc, id) || is_damaged(f, id) ||
+            (f->nlost > 0 && is_lost(f, id))) {
+            f->next_cursor++;
+            continue;
+        }
+        int rc = prefetch_one(f, id, b);
+        if (rc == 0)
+            break;          /* no spare room now: try again at the next poll */
+        f->next_cursor++;
+        done += rc > 0;
+    }
+    return done;
 }
 
 void fetcher_source(struct fetcher *f, struct brick_source *src)
@@ -376,7 +609,7 @@ void fetcher_source(struct fetcher *f, struct brick_source *src)
     src->acquire = acquire;
     src->release = release;
     src->prefetch = prefetch;
-    if (f->has_remote && f->remote.poll)
+    if ((f->has_remote && f->remote.poll) || f->per_poll > 0 || f->ra_on)
         src->poll = poll_remote;
     src->stand_in = stand_in;
 }

@@ -51,6 +51,11 @@ struct fetch_stats {
     double local_s, remote_s;
     size_t ram_peak;
     uint64_t corrupt_bricks;   /* distinct bricks found damaged, each once */
+    /* prefetch by coherence (fetcher_predict): bricks and bytes fetched
+     * ahead of need (also counted in local_* / remote_*), and the bytes of
+     * those that a later acquire() then found in the RAM cache */
+    uint64_t prefetch_bricks, prefetch_bytes, prefetch_used_bytes;
+    uint64_t readahead_bytes;  /* own-shard bytes hinted (fetcher_readahead) */
 };
 
 struct fetcher;
@@ -60,7 +65,9 @@ struct fetcher;
 struct fetcher *fetcher_create(struct store *s, size_t ram_budget,
                                const struct fetch_remote *remote);
 void fetcher_destroy(struct fetcher *f);
-/* The brick_source view of f, for renderer_create(). */
+/* The brick_source view of f, for renderer_create().  Its poll hook is set
+ * when the remote side has one, or prefetch from the poll hook or owner
+ * readahead is on (fetch.h below: turn those on first). */
 void fetcher_source(struct fetcher *f, struct brick_source *src);
 void fetcher_get_stats(const struct fetcher *f, struct fetch_stats *st);
 /* Starts the next frame of the RAM cache's replacement order
@@ -68,5 +75,62 @@ void fetcher_get_stats(const struct fetcher *f, struct fetch_stats *st);
  * tile, so that a frame whose bricks exceed --ram-mem keeps a stable part
  * of them cached for the next one. */
 void fetcher_frame_begin(struct fetcher *f);
+
+/*
+ * Prefetch by coherence.  The driver predicts the bricks this rank will
+ * draw in the next frame (the next camera of an orbit or --path, or the
+ * last motion extrapolated) and hands them over in draw order; while the
+ * current frame's launches run, fetcher_prefetch() -- called from the
+ * source's poll hook between brick launches, and by the driver -- reads
+ * them into the RAM cache.  A prefetched brick only takes free budget or
+ * stale entries (ramcache_alloc_spare: never a brick the current or the
+ * previous frame used), so prefetch never costs the current frame a hit
+ * and stays inside --ram-mem.  Damaged or failing bricks are left for the
+ * acquire() that needs them (which reports them).
+ */
+/* Replaces the prediction with ids[0..n) (copied): the unfetched part of
+ * the earlier one is dropped.  0, or -BW_ENOMEM with a message (no
+ * prediction then). */
+int fetcher_predict(struct fetcher *f, const int64_t *ids, int64_t n);
+/* Drops the prediction (a command changed the view): nothing of it is
+ * fetched after this call. */
+void fetcher_predict_cancel(struct fetcher *f);
+/* Fetches up to max bricks of the prediction (those not cached yet) into
+ * the RAM cache; stops early at the first that does not fit.  Returns the
+ * bricks fetched (0 when there is nothing left to do or no room). */
+int64_t fetcher_prefetch(struct fetcher *f, int64_t max);
+/* Bricks fetched per poll (brick_source.poll, between brick launches):
+ * 0 turns prefetch from the poll hook off (the default).  Set it before
+ * fetcher_source(). */
+void fetcher_set_prefetch_per_poll(struct fetcher *f, int n);
+/* Bricks of the prediction not yet considered (0: done or cancelled). */
+int64_t fetcher_predict_left(const struct fetcher *f);
+/*
+ * Owner readahead (a disk-bound frame at the disk's speed).  Other ranks
+ * read this rank's shards with one-sided Gets, which fault the owner's
+ * mapping in a page at a time.  Every rank knows every tile's bricks, so
+ * the owner knows what will be asked of it and roughly when: ids[0..n) are
+ * the bricks of this rank's own shards that some tile of the frame draws,
+ * pos[i] in [0, 1] where in its tile's walk it comes (the earliest, over
+ * tiles), own_bricks the bricks this rank's own tiles draw.  The walks run
+ * at about the same pace on every rank, so this rank's own progress (the
+ * bricks drawn so far: brick_source.poll calls, one after each launch)
+ * stands for the requesters'.  From the poll hook the fetcher keeps the
+ * kernel reading ahead (store_advise: sorted, merged runs) the bricks in
+ * order of pos up to FETCH_RA_WINDOW bytes beyond the current position, in
+ * batches of at least FETCH_RA_BATCH bytes -- a window, so a frame larger
+ * than the page cache does not evict its own readahead before use.  With
+ * no own bricks (a rank without tiles) the whole list is hinted at once.
+ * Replaces the earlier plan.  0, or -BW_ENOMEM with a message (no plan).
+ */
+/* On or off (the default: off, and fetcher_readahead() plans nothing). */
+void fetcher_set_readahead(struct fetcher *f, int on);
+#define FETCH_RA_WINDOW ((int64_t)256 << 20)
+#define FETCH_RA_BATCH ((int64_t)16 << 20)
+int fetcher_readahead(struct fetcher *f, const int64_t *ids, const float *pos, int64_t n,
+                      int64_t own_bricks);
+/* Observer for tests and traces: called with each brick prefetched. */
+void fetcher_set_prefetch_hook(struct fetcher *f, void (*hook)(void *ctx, int64_t id),
+                               void *ctx);
 
 #endif

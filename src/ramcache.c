@@ -252,6 +252,23 @@ void *ramcache_get(struct ramcache *c, int64_t id)
     return payload(e);
 }
 
+/* Enters e (room made) as id's pinned entry of size bytes; its payload. */
+static void *insert(struct ramcache *c, struct entry *e, int64_t id, size_t size)
+{
+    if ((size_t)c->entries >= c->nbuckets)
+        grow(c);
+    e->id = id;
+    e->pins = 1;
+    cachepol_add(&c->pol, &e->node, size);
+    e->hnext = c->buckets[bucket_of(c, id)];
+    c->buckets[bucket_of(c, id)] = e;
+    c->entries++;
+    c->bytes += size;
+    if (c->bytes > c->peak_bytes)
+        c->peak_bytes = c->bytes;
+    return payload(e);
+}
+
 void *ramcache_alloc(struct ramcache *c, int64_t id, size_t size)
 {
     struct entry *e;
@@ -296,18 +313,35 @@ void *ramcache_alloc(struct ramcache *c, int64_t id, size_t size)
                  (long long)id, size);
         return NULL;
     }
-    if ((size_t)c->entries >= c->nbuckets)
-        grow(c);
-    e->id = id;
-    e->pins = 1;
-    cachepol_add(&c->pol, &e->node, size);
-    e->hnext = c->buckets[bucket_of(c, id)];
-    c->buckets[bucket_of(c, id)] = e;
-    c->entries++;
-    c->bytes += size;
-    if (c->bytes > c->peak_bytes)
-        c->peak_bytes = c->bytes;
-    return payload(e);
+    return insert(c, e, id, size);
+}
+
+void *ramcache_alloc_spare(struct ramcache *c, int64_t id, size_t size)
+{
+    struct entry *e;
+
+    assert_sane(c);
+    if (size <= c->block)
+        size = c->block;
+    if (find(c, id) != NULL || size > c->budget || size > SIZE_MAX - RAMCACHE_ENTRY_OVERHEAD)
+        return NULL;
+    /* Room without an entry of this frame or the previous one: the free
+     * budget, the spares and the stale entries (which are evicted first). */
+    size_t stale = c->pol.l[CACHEPOL_STALE].bytes;
+    if (c->bytes - stale > c->budget - size)
+        return NULL;
+    while ((e = take_spare(c, size)) == NULL &&
+           c->bytes + c->spare_bytes + size > c->budget) {
+        if (free_spare(c))
+            continue;
+        struct cachepol_node *v = cachepol_victim(&c->pol, NULL);
+        assert(v != NULL && v->list == CACHEPOL_STALE);
+        unlink_spare(c, entry_of(v));
+        c->evictions++;
+    }
+    if (e == NULL && (e = malloc(RAMCACHE_ENTRY_OVERHEAD + size)) == NULL)
+        return NULL;
+    return insert(c, e, id, size);
 }
 
 void ramcache_unpin(struct ramcache *c, int64_t id)

@@ -69,6 +69,13 @@ void *ramcache_get(struct ramcache *c, int64_t id);
  * unpins it; an entry that was never filled must be dropped with
  * ramcache_drop(). */
 void *ramcache_alloc(struct ramcache *c, int64_t id, size_t size);
+/* ramcache_alloc() for a brick fetched ahead of need (prefetch): succeeds
+ * only when the entry fits in the free budget plus the stale entries (those
+ * last used before the previous frame, evicted first anyway), so it never
+ * evicts an entry the current or the previous frame used.  NULL, with no
+ * message and the cache unchanged, when it does not fit (or id is present,
+ * or no memory). */
+void *ramcache_alloc_spare(struct ramcache *c, int64_t id, size_t size);
 /* Unpins id (pinned by get or alloc); once its last pin is gone it counts
  * as used in the current frame and may be evicted.  An absent or unpinned
  * id is ignored. */

@@ -514,18 +514,26 @@ static int keep_visible(struct renderer *r, const struct view *v, int lod, int64
     return 0;
 }
 
+/* The bricks of the fixed level that tile (x0, y0, w, h) draws, into
+ * r->list and r->rect. */
+static int select_level(struct renderer *r, const struct view *v, int64_t x0, int64_t y0, int w,
+                        int h)
+{
+    int rc = cull_tile(r->s, v, (double)x0, (double)y0, w, h, r->o.level,
+                       r->o.empty_skip ? &r->ctf : NULL, &r->list);
+    if (rc < 0)
+        return rc;
+    return keep_visible(r, v, 0, x0, y0, w, h);
+}
+
 int renderer_tile(struct renderer *r, const struct view *v, int64_t x0, int64_t y0,
                   struct image *out, struct render_stats *st)
 {
     if (!r->have_tf)
         return bw_error(BW_EARG, "renderer: no transfer function set");
-    int w = out->w, h = out->h, rc;
     double t0 = bw_now();
-    rc = cull_tile(r->s, v, (double)x0, (double)y0, w, h, r->o.level,
-                   r->o.empty_skip ? &r->ctf : NULL, &r->list);
+    int rc = select_level(r, v, x0, y0, out->w, out->h);
     if (rc < 0)
-        return rc;
-    if ((rc = keep_visible(r, v, 0, x0, y0, w, h)) < 0)
         return rc;
     st->cull_s += bw_now() - t0;
     return draw_list(r, v, 0, x0, y0, 1, out, st);
@@ -545,17 +553,13 @@ static int list_push(struct cull_list *l, int64_t id)
     return 0;
 }
 
-int renderer_tile_pass(struct renderer *r, const struct view *v, const struct lod_cut *c,
-                       int pass, int64_t x0, int64_t y0, int w, int h, int step,
-                       struct image *out, struct render_stats *st)
+/* The bricks of cut c's pass that tile (x0, y0, w, h) draws, into r->list
+ * and r->rect. */
+static int select_pass(struct renderer *r, const struct view *v, const struct lod_cut *c,
+                       int pass, int64_t x0, int64_t y0, int w, int h)
 {
-    if (!r->have_tf)
-        return bw_error(BW_EARG, "renderer: no transfer function set");
-    if (step < 1 || out->w != (w + step - 1) / step || out->h != (h + step - 1) / step)
-        return bw_error(BW_EARG, "renderer: a %dx%d tile at step %d needs a %dx%d image, not %dx%d",
-                        w, h, step, (w + step - 1) / step, (h + step - 1) / step, out->w, out->h);
     const struct oct_layout *lay = store_layout(r->s);
-    double t0 = bw_now(), planes[6][4];
+    double planes[6][4];
     cull_tile_frustum(lay, v, (double)x0, (double)y0, w, h, planes);
     r->list.n = 0;
     r->list.visited = r->list.culled_frustum = r->list.culled_empty = 0;
@@ -579,8 +583,36 @@ int renderer_tile_pass(struct renderer *r, const struct view *v, const struct lo
     }
     if (rc < 0)
         return rc;
-    if ((rc = keep_visible(r, v, 1, x0, y0, w, h)) < 0)
+    return keep_visible(r, v, 1, x0, y0, w, h);
+}
+
+int renderer_tile_pass(struct renderer *r, const struct view *v, const struct lod_cut *c,
+                       int pass, int64_t x0, int64_t y0, int w, int h, int step,
+                       struct image *out, struct render_stats *st)
+{
+    if (!r->have_tf)
+        return bw_error(BW_EARG, "renderer: no transfer function set");
+    if (step < 1 || out->w != (w + step - 1) / step || out->h != (h + step - 1) / step)
+        return bw_error(BW_EARG, "renderer: a %dx%d tile at step %d needs a %dx%d image, not %dx%d",
+                        w, h, step, (w + step - 1) / step, (h + step - 1) / step, out->w, out->h);
+    double t0 = bw_now();
+    int rc = select_pass(r, v, c, pass, x0, y0, w, h);
+    if (rc < 0)
         return rc;
     st->cull_s += bw_now() - t0;
     return draw_list(r, v, 1, x0, y0, step, out, st);
+}
+
+int renderer_tile_bricks(struct renderer *r, const struct view *v, const struct lod_cut *c,
+                         int pass, int64_t x0, int64_t y0, int w, int h, struct cull_list *out)
+{
+    if (!r->have_tf)
+        return bw_error(BW_EARG, "renderer: no transfer function set");
+    int rc = c ? select_pass(r, v, c, pass, x0, y0, w, h) : select_level(r, v, x0, y0, w, h);
+    if (rc < 0)
+        return rc;
+    out->n = 0;
+    for (int64_t i = 0; i < r->list.n && rc == 0; i++)
+        rc = list_push(out, r->list.ids[i]);
+    return rc;
 }

@@ -110,6 +110,13 @@ int renderer_tile(struct renderer *r, const struct view *v, int64_t x0, int64_t 
 int renderer_tile_pass(struct renderer *r, const struct view *v, const struct lod_cut *c,
                        int pass, int64_t x0, int64_t y0, int w, int h, int step,
                        struct image *out, struct render_stats *st);
+/* The bricks tile (x0, y0, w, h) would draw, front to back, into *out (its
+ * earlier contents replaced; its counters untouched): the selection of
+ * renderer_tile_pass(c, pass) with a cut, of renderer_tile() with c NULL.
+ * Nothing is fetched, uploaded or drawn (to predict the next frame's
+ * bricks).  0, or a negative BW_E* code with a message. */
+int renderer_tile_bricks(struct renderer *r, const struct view *v, const struct lod_cut *c,
+                         int pass, int64_t x0, int64_t y0, int w, int h, struct cull_list *out);
 /* 1 when brick id is transparent under the current TF (empty-space
  * skipping on). */
 int renderer_brick_empty(const struct renderer *r, int64_t id);

@@ -54,6 +54,8 @@ struct args {
     float bg[3];
     int empty_skip;
     int classify, jitter, preint_n;
+    int prefetch;            /* --prefetch on|off */
+    int readahead;           /* --readahead on|off */
 };
 
 static void usage(FILE *f)
@@ -99,7 +101,8 @@ static void usage(FILE *f)
         "  --path FILE.json     camera keyframes for the --frames of a movie\n"
         "  --clip-box X0,Y0,Z0,X1,Y1,Z1  draw only inside this box (world units)\n"
         "  --clip-plane NX,NY,NZ,D       draw only where NX*x+NY*y+NZ*z+D >= 0 (up to 6)\n"
-        "  --sampling F         samples per voxel of the level drawn (default 1)\n"
+        "  --sampling F         samples per voxel of the level drawn (default 1)\n");
+    fprintf(f,
         "  --classify M         post: the TF at each sample (default); pre: pre-integrated\n"
         "                       over each segment between samples (catches thin features);\n"
         "                       pre:N with an N x N table for 16-bit data (default 512)\n"
@@ -109,6 +112,12 @@ static void usage(FILE *f)
         "                       finest output quantum q: 8-bit PNG 0.99804, 16-bit PNG\n"
         "                       0.9999924, with --exr 0.99976; 1 = off)\n"
         "  --no-empty-skip      draw bricks that are transparent under the TF\n"
+        "  --prefetch on|off    while a frame draws, read the next frame's bricks into the\n"
+        "                       RAM cache (next orbit or --path camera; live: the last\n"
+        "                       motion extrapolated) (default on)\n"
+        "  --readahead on|off   owners hint the kernel to read the bricks of their shards\n"
+        "                       that the frame's tiles will ask for next, in large sorted\n"
+        "                       runs (posix_fadvise WILLNEED) (default on)\n"
         "  --device N           OpenCL device index (default: $BRICKWALL_DEVICE, else 0)\n"
         "  --device-bricks M    image, buffer or auto (default auto: buffer on CPUs)\n"
         "  --device-mem SIZE    device brick cache budget (default 512M)\n"
@@ -133,7 +142,7 @@ static int parse_args(int argc, char **argv, struct args *a)
            O_MOSAIC, O_BEZELS, O_BG, O_STATS, O_LOGDIR, O_RESCALE, O_NOSKIP, O_QUIET,
            O_LOD, O_PROG, O_CLIPBOX, O_CLIPPLANE, O_CONTROL, O_MOTION, O_FBUDGET, O_PATH,
            O_HTTP, O_CLASSIFY, O_JITTER, O_WINDOW, O_DISPLAY,
-           O_HTTP_TOKEN };
+           O_HTTP_TOKEN, O_PREFETCH, O_READAHEAD };
     static const struct option opts[] = {
         {"store", 1, 0, O_STORE}, {"wall", 1, 0, O_WALL}, {"camera", 1, 0, O_CAMERA},
         {"tf", 1, 0, O_TF}, {"out", 1, 0, O_OUT}, {"frames", 1, 0, O_FRAMES}, {"max-frames", 1, 0, O_MAXF},
@@ -151,6 +160,7 @@ static int parse_args(int argc, char **argv, struct args *a)
         {"classify", 1, 0, O_CLASSIFY}, {"jitter", 0, 0, O_JITTER},
         {"window", 1, 0, O_WINDOW},
         {"display", 0, 0, O_DISPLAY}, {"http-token", 1, 0, O_HTTP_TOKEN},
+        {"prefetch", 1, 0, O_PREFETCH}, {"readahead", 1, 0, O_READAHEAD},
         {"help", 0, 0, 'h'}, {0, 0, 0, 0}};
     memset(a, 0, sizeof *a);
     a->wall = "desktop";
@@ -167,6 +177,8 @@ static int parse_args(int argc, char **argv, struct args *a)
     a->ram_mem = (size_t)1 << 30;
     a->bricks = BWCL_AUTO;
     a->empty_skip = 1;
+    a->prefetch = 1;
+    a->readahead = 1;
     int c;
     double v;
     opterr = 0;
@@ -283,6 +295,16 @@ static int parse_args(int argc, char **argv, struct args *a)
             break;
         case O_JITTER: a->jitter = 1; break;
         case O_DISPLAY: a->display = 1; break;
+        case O_PREFETCH:
+            if (strcmp(optarg, "on") && strcmp(optarg, "off"))
+                return bw_error(BW_EARG, "--prefetch: bad value '%s' (on or off)", optarg);
+            a->prefetch = !strcmp(optarg, "on");
+            break;
+        case O_READAHEAD:
+            if (strcmp(optarg, "on") && strcmp(optarg, "off"))
+                return bw_error(BW_EARG, "--readahead: bad value '%s' (on or off)", optarg);
+            a->readahead = !strcmp(optarg, "on");
+            break;
         case O_CLIPBOX: {
             double b[6];
             if (args_doubles(optarg, 6, b) < 0 || !(b[0] < b[3] && b[1] < b[4] && b[2] < b[5]))
@@ -419,6 +441,15 @@ struct job {
     int lod;
     struct lod_history hist;
     struct lod_cut cut;
+    /* prefetch by coherence: the next frame's cut (built from a copy of
+     * hist, so the current history is untouched) and bricks */
+    struct lod_history hist_next;
+    struct lod_cut cut_next;
+    struct cull_list tile_next, pred;
+    struct camera prev_cam;  /* live: the camera of the frame before */
+    int64_t *ra_ids, ra_cap; /* owner readahead plan (plan_readahead) */
+    float *ra_pos;
+    int have_prev_cam;
     struct lod_tiles lt;
     double (*tile_rect)[4];
     int *tile_owner;         /* per tile index: the rank drawing it */
@@ -518,6 +549,9 @@ static int setup_render(struct job *j)
     }
     if (!(j->fetch = fetcher_create(j->s, a->ram_mem, have_remote ? &remote : NULL)))
         return -1;
+    /* prefetch: one predicted brick between brick launches */
+    fetcher_set_prefetch_per_poll(j->fetch, a->prefetch ? 1 : 0);
+    fetcher_set_readahead(j->fetch, a->readahead);
     struct brick_source src;
     fetcher_source(j->fetch, &src);
     struct render_opts ro = {a->level, a->sampling, a->ert, a->device_mem, a->bricks,
@@ -548,8 +582,10 @@ static int setup_render(struct job *j)
     return renderer_set_tf(j->r, &j->sc.tf);
 }
 
-/* The cut of view v (lod.h), the same on every rank. */
-static int build_cut(struct job *j, const struct view *v, double lod_error)
+/* The cut of view v (lod.h), the same on every rank, from history hist
+ * (updated) into cut. */
+static int build_cut_into(struct job *j, const struct view *v, double lod_error,
+                          struct lod_history *hist, struct lod_cut *cut)
 {
     const struct args *a = &j->a;
     struct lod_params lp = {0};
@@ -565,7 +601,108 @@ static int build_cut(struct job *j, const struct view *v, double lod_error)
     memcpy(lp.clip_hi, c->hi, sizeof lp.clip_hi);
     lp.nplanes = c->nplanes;
     memcpy(lp.planes, c->planes, sizeof lp.planes);
-    return lod_cut_build(j->s, v, &lp, &j->hist, &j->cut);
+    return lod_cut_build(j->s, v, &lp, hist, cut);
+}
+
+/* The cut of view v (lod.h), the same on every rank. */
+static int build_cut(struct job *j, const struct view *v, double lod_error)
+{
+    return build_cut_into(j, v, lod_error, &j->hist, &j->cut);
+}
+
+/* Owner readahead (fetch.h): the bricks of this rank's shards that the
+ * tiles of every rank draw in view v (cut c's pass, or the fixed level
+ * with c NULL), each with its position in its tile's walk. */
+static int plan_readahead(struct job *j, const struct view *v, const struct lod_cut *c, int pass)
+{
+    const struct wall *w = &j->sc.wall;
+    int64_t n = 0, own = 0;
+    int rc;
+    if (!j->a.readahead)
+        return 0;
+    for (int t = 0; t < w->cols * w->rows; t++) {
+        int64_t x0, y0;
+        wall_tile_origin(w, t % w->cols, t / w->cols, &x0, &y0);
+        if ((rc = renderer_tile_bricks(j->r, v, c, pass, x0, y0, w->tile_w, w->tile_h,
+                                       &j->tile_next)) < 0)
+            return rc;
+        int64_t m = j->tile_next.n;
+        if (dist_tile_owner(t, j->size) == j->rank)
+            own += m;
+        if (n + m > j->ra_cap) {
+            int64_t cap = 2 * (n + m);
+            int64_t *ids = realloc(j->ra_ids, sizeof *ids * (size_t)cap);
+            if (ids)
+                j->ra_ids = ids;
+            float *pos = ids ? realloc(j->ra_pos, sizeof *pos * (size_t)cap) : NULL;
+            if (!pos)
+                return bw_error(BW_ENOMEM, "no memory to plan readahead");
+            j->ra_pos = pos;
+            j->ra_cap = cap;
+        }
+        for (int64_t i = 0; i < m; i++) {
+            const struct store_brick *b = store_brick(j->s, j->tile_next.ids[i]);
+            if (!b || b->shard < 0 || dist_shard_owner(b->shard, j->size) != j->rank)
+                continue;
+            j->ra_ids[n] = j->tile_next.ids[i];
+            j->ra_pos[n++] = (float)((double)i / (double)m);
+        }
+    }
+    return fetcher_readahead(j->fetch, j->ra_ids, j->ra_pos, n, own);
+}
+
+/* Appends b's bricks to a.  0 or -BW_ENOMEM. */
+static int pred_append(struct cull_list *a, const struct cull_list *b)
+{
+    if (a->n + b->n > a->cap) {
+        int64_t cap = 2 * (a->n + b->n);
+        int64_t *p = realloc(a->ids, sizeof *p * (size_t)cap);
+        if (!p)
+            return bw_error(BW_ENOMEM, "no memory to predict %lld bricks", (long long)cap);
+        a->ids = p;
+        a->cap = cap;
+    }
+    memcpy(a->ids + a->n, b->ids, sizeof *b->ids * (size_t)b->n);
+    a->n += b->n;
+    return 0;
+}
+
+/* Prefetch by coherence: hands the fetcher the bricks this rank's tiles
+ * will draw in view `next` (its last pass with levels of detail: that cut
+ * is built exactly as the next frame will build it, hysteresis included,
+ * from a copy of the history, which stays as it was).  Called after the
+ * current frame's cut is built and before its first tile. */
+static int predict(struct job *j, const struct view *next, double lod_error)
+{
+    const struct wall *w = &j->sc.wall;
+    const struct lod_cut *c = NULL;
+    int rc, pass = 0;
+    if (!j->a.prefetch)
+        return 0;
+    if (j->lod) {
+        struct lod_history *h = &j->hist_next;
+        if (!h->refined_at && lod_history_init(h, store_layout(j->s)) < 0)
+            return -1;
+        memcpy(h->refined_at, j->hist.refined_at, sizeof *h->refined_at * (size_t)h->nbricks);
+        h->cuts = j->hist.cuts;
+        if ((rc = build_cut_into(j, next, lod_error, h, &j->cut_next)) < 0)
+            return rc;
+        c = &j->cut_next;
+        pass = c->deepest;
+    }
+    j->pred.n = 0;
+    for (int t = 0; t < w->cols * w->rows; t++) {
+        if (dist_tile_owner(t, j->size) != j->rank)
+            continue;
+        int64_t x0, y0;
+        wall_tile_origin(w, t % w->cols, t / w->cols, &x0, &y0);
+        if ((rc = renderer_tile_bricks(j->r, next, c, pass, x0, y0, w->tile_w, w->tile_h,
+                                       &j->tile_next)) < 0)
+            return rc;
+        if ((rc = pred_append(&j->pred, &j->tile_next)) < 0)
+            return rc;
+    }
+    return fetcher_predict(j->fetch, j->pred.ids, j->pred.n);
 }
 
 /* Bricks the cut draws in pass p (all tiles): the frame budget's measure
@@ -777,6 +914,11 @@ static int render_pass(struct job *j, int frame, const struct view *v, int pass,
             last_note = el;
         }
     }
+    /* what the launches left of the prediction, before the frame ends (a
+     * live session prefetches between launches only, where the stop hook
+     * sees each command first) */
+    if (final && !aborted && a->prefetch && !a->live)
+        fetcher_prefetch(j->fetch, INT64_MAX);
     double frame_s = bw_now() - t0;
     fetcher_get_stats(j->fetch, &f1);
     int first = pass <= 0 || !a->progressive;
@@ -799,6 +941,9 @@ static int render_pass(struct job *j, int frame, const struct view *v, int pass,
     r.disk_s = f1.local_s - f0.local_s;
     r.device_hit_bytes = st.dev_hit_bytes;
     r.ram_hit_bytes = (int64_t)(f1.ram_hit_bytes - f0.ram_hit_bytes);
+    r.prefetch_bytes = (int64_t)(f1.prefetch_bytes - f0.prefetch_bytes);
+    r.prefetch_used_bytes = (int64_t)(f1.prefetch_used_bytes - f0.prefetch_used_bytes);
+    r.readahead_bytes = (int64_t)(f1.readahead_bytes - f0.readahead_bytes);
     r.corrupt_bricks = (int64_t)(f1.corrupt_bricks - f0.corrupt_bricks);
     r.cull_s = st.cull_s;
     r.fetch_s = st.fetch_s;
@@ -878,10 +1023,18 @@ static int render_frame(struct job *j, int frame)
     /* the caches' frame-aware replacement counts frames (cachepol.h) */
     fetcher_frame_begin(j->fetch);
     renderer_frame_begin(j->r);
+    int nframes = j->a.max_frames && j->a.max_frames < j->a.frames ? j->a.max_frames
+                                                                     : j->a.frames;
+    struct view next;
+    if (j->lod && (rc = build_cut(j, &v, j->a.lod_error)) < 0)
+        return rc;
+    if ((rc = plan_readahead(j, &v, j->lod ? &j->cut : NULL, j->lod ? j->cut.deepest : 0)) < 0)
+        return rc;
+    if (frame + 1 < nframes && j->a.prefetch &&
+        ((rc = frame_view(j, frame + 1, &next)) < 0 || (rc = predict(j, &next, j->a.lod_error)) < 0))
+        return rc;
     if (!j->lod)
         return render_pass(j, frame, &v, -1, 1, 1, 0);
-    if ((rc = build_cut(j, &v, j->a.lod_error)) < 0)
-        return rc;
     int last = j->cut.deepest;
     int all = j->a.progressive || j->a.frame_budget_ms > 0;
     if (!all)   /* the last pass only: each tile written as it is done */
@@ -1155,9 +1308,9 @@ static int read_channel(struct job *j, int timeout_ms)
     return redraw;
 }
 
-static int stop_hook(void *ctx)
+/* The stop hook proper (stop_hook): 1 when a command is waiting. */
+static int command_waiting(struct job *j)
 {
-    struct job *j = ctx;
     if (j->rank == 0) {
         if ((!j->chan && !j->http && !j->disp) || j->eof)
             return 0;
@@ -1178,6 +1331,18 @@ static int stop_hook(void *ctx)
     /* a notice at or below the applied count is stale (its commands came
      * with an earlier sync) */
     return j->notified > j->applied;
+}
+
+/* Asked before each brick: a waiting command stops the pass, and the
+ * prefetch of the view it replaces stops with it (nothing of that
+ * prediction is fetched after the command is seen). */
+static int stop_hook(void *ctx)
+{
+    struct job *j = ctx;
+    int stop = command_waiting(j);
+    if (stop)
+        fetcher_predict_cancel(j->fetch);
+    return stop;
 }
 
 /* {"stats":true}: every rank's last row, as JSON (rank 0; collective). */
@@ -1620,6 +1785,35 @@ static int sync_commands(struct job *j, int idle, int frame, int pass, int pictu
  * command that changes the picture aborts the pass on every rank (stop
  * hook) and the frame restarts at pass 0.
  */
+/* Live prefetch: the next view extrapolated from the last motion (the
+ * camera's position and focal point moved again by as much as since the
+ * view before; view up kept).  No motion, no prediction. */
+static int predict_live(struct job *j, const double vlo[3], const double vhi[3])
+{
+    struct camera cur = j->st.cam, prev = j->prev_cam;
+    int had = j->have_prev_cam, moved = 0;
+    j->prev_cam = cur;
+    j->have_prev_cam = 1;
+    fetcher_predict_cancel(j->fetch);
+    if (!j->a.prefetch || !had)
+        return 0;
+    struct steer next = j->st;
+    for (int a = 0; a < 3; a++) {
+        double dp = cur.position[a] - prev.position[a], df = cur.focal_point[a] - prev.focal_point[a];
+        moved |= dp != 0 || df != 0;
+        next.cam.position[a] = cur.position[a] + dp;
+        next.cam.focal_point[a] = cur.focal_point[a] + df;
+    }
+    if (!moved)
+        return 0;
+    struct view v;
+    if (steer_view(&next, vlo, vhi, &v) < 0) {
+        bw_errclear();   /* an extrapolation that is no camera: no prediction */
+        return 0;
+    }
+    return predict(j, &v, j->st.lod_error);
+}
+
 static int steer_session(struct job *j)
 {
     const struct args *a = &j->a;
@@ -1651,6 +1845,9 @@ static int steer_session(struct job *j)
             return rc;
         fetcher_frame_begin(j->fetch);
         renderer_frame_begin(j->r);
+        if ((rc = plan_readahead(j, &v, &j->cut, j->cut.deepest)) < 0 ||
+            (rc = predict_live(j, vlo, vhi)) < 0)
+            return rc;
         int last = j->cut.deepest;
         double t0 = bw_now();
         for (int p = 0; p <= last && !quit; p++) {
@@ -1722,6 +1919,12 @@ static void close_job(struct job *j)
     renderer_destroy(j->r);
     lod_cut_free(&j->cut);
     lod_history_free(&j->hist);
+    lod_cut_free(&j->cut_next);
+    lod_history_free(&j->hist_next);
+    cull_list_free(&j->tile_next);
+    cull_list_free(&j->pred);
+    free(j->ra_ids);
+    free(j->ra_pos);
     free(j->tile_rect);
     free(j->tile_owner);
     free(j->hosts);

@@ -739,6 +739,50 @@ int store_read_brick(struct store *s, int64_t id, void *buf, size_t bufsize)
     return store_check_brick(s, id, buf);
 }
 
+struct advise_run {
+    int shard;
+    uint64_t lo, hi;
+};
+
+static int run_cmp(const void *a, const void *b)
+{
+    const struct advise_run *x = a, *y = b;
+    if (x->shard != y->shard)
+        return x->shard < y->shard ? -1 : 1;
+    return x->lo < y->lo ? -1 : x->lo > y->lo;
+}
+
+int64_t store_advise(struct store *s, const int64_t *ids, int64_t n)
+{
+    if (n <= 0)
+        return 0;
+    struct advise_run *r = malloc(sizeof *r * (size_t)n);
+    if (!r)
+        return 0;
+    int64_t m = 0;
+    for (int64_t i = 0; i < n; i++) {
+        const struct store_brick *b = store_brick(s, ids[i]);
+        if (!b || b->shard == STORE_REPLICATED || s->shard_fd[b->shard] < 0)
+            continue;
+        r[m++] = (struct advise_run){b->shard, b->offset, b->offset + b->size};
+    }
+    qsort(r, (size_t)m, sizeof *r, run_cmp);
+    int64_t bytes = 0;
+    for (int64_t i = 0; i < m;) {
+        struct advise_run u = r[i++];
+        while (i < m && r[i].shard == u.shard && r[i].lo <= u.hi + STORE_ADVISE_GAP) {
+            if (r[i].hi > u.hi)
+                u.hi = r[i].hi;
+            i++;
+        }
+        (void)posix_fadvise(s->shard_fd[u.shard], (off_t)u.lo, (off_t)(u.hi - u.lo),
+                            POSIX_FADV_WILLNEED);
+        bytes += (int64_t)(u.hi - u.lo);
+    }
+    free(r);
+    return bytes;
+}
+
 /* ---- writing ---- */
 
 /* Payload writes go through a queue to a writer thread, so copying into

@@ -8,7 +8,13 @@
 #   - the bytes by source add up: every frame draws all 729 bricks, so
 #     device_hit_bytes + ram_hit_bytes + the bytes fetched for this frame
 #     (disk_bytes + remote_bytes - prefetch_bytes) is frame 0's total, on
-#     1 and 3 ranks.
+#     1 and 3 ranks;
+#   - prefetch by coherence (--prefetch on|off): close to the volume on a
+#     2x2 wall with 5-degree steps, so bricks enter the view every frame,
+#     each frame k+1 >= 1 has at most half the RAM misses with prefetch on
+#     (the bricks of frame k+1 were read while frame k drew), the pictures
+#     are byte-identical on and off, on 1 and 3 ranks, with --lod-error 0
+#     and with a fixed --level; prefetched bytes are counted and used.
 BUILD=${BUILD:-build}
 T=$(mktemp -d /tmp/bw_outofcore_XXXXXX)
 trap 'rm -rf "$T"' EXIT
@@ -64,6 +70,41 @@ same_dir "$T/big" "$T/small3" && ok "3 ranks, 16M/8M: tiles byte-identical" || b
 awk -v t="$f0" '$3 != t {bad = 1} END {exit bad || NR != 4}' "$T/small3.txt" &&
   ok "3 ranks: device + RAM hits + fetched bytes = $f0 in every frame" ||
   { bad "3 ranks: bytes by source:"; cat "$T/small3.txt"; }
+
+printf '{"tiles": [2, 2], "tile_px": [128, 128], "mullion_px": [4, 4]}\n' > "$T/wall2.json"
+P="$BUILD/brickwall-render --store $T/s --wall $T/wall2.json --tf rainbow --quiet
+   --camera orbit:azimuth=30,elevation=20,distance=0.5 --frames 72 --max-frames 6"
+L=$("$BUILD/brickwall-info" "$T/s" | awk '/^levels/ {print $2 - 1}')
+# per frame, summed over ranks: frame, RAM misses, prefetch bytes, prefetch used bytes
+misses() {
+  sh tools/csvcol.sh "$1" frame ram_misses prefetch_bytes prefetch_used_bytes |
+    awk -F, '{m[$1] += $2; p[$1] += $3; u[$1] += $4}
+             END {for (k in m) printf "%d %d %d %d\n", k, m[k], p[k], u[k]}' | sort -n
+}
+for np in 1 3; do
+  for how in "--lod-error 0" "--level $L"; do
+    tag=$(echo "$np$how" | tr -cd 'a-z0-9')
+    for pf in off on; do
+      if [ "$np" = 1 ]; then
+        $P $how --prefetch $pf --out "$T/$tag$pf" --stats "$T/$tag$pf.csv" > "$T/$tag$pf.log" 2>&1
+      else
+        sh tools/mpirun.sh 3 $P $how --prefetch $pf --out "$T/$tag$pf" --stats "$T/$tag$pf.csv" \
+          > "$T/$tag$pf.log" 2>&1
+      fi || { bad "$np rank(s) $how --prefetch $pf"; tail -3 "$T/$tag$pf.log"; }
+      misses "$T/$tag$pf.csv" > "$T/$tag$pf.txt"
+    done
+    same_dir "$T/${tag}off" "$T/${tag}on" && ok "$np rank(s), $how: prefetch on and off byte-identical" ||
+      bad "$np rank(s), $how: prefetch changes the picture"
+    # frames 1-5: misses on <= half of off, and off has misses to halve
+    res=$(join "$T/${tag}off.txt" "$T/${tag}on.txt" |
+      awk '$1 >= 1 {off += $2; on += $5; if (2 * $5 > $2) worse++; n++; pb += $6; pu += $7}
+           END {printf "%d %d %d %d %d %d", n, off, on, worse, pb, pu}')
+    set -- $res
+    [ "$1" = 5 ] && [ "$2" -gt 0 ] && [ "$4" = 0 ] && [ "$6" -gt 0 ] &&
+      ok "$np rank(s), $how: frames 1-5 miss $3 bricks with prefetch, $2 without (each frame <= half); $6 prefetched bytes used" ||
+      { bad "$np rank(s), $how: misses on/off per frame (frames $1, off $2, on $3, frames over half $4, used $6):"; join "$T/${tag}off.txt" "$T/${tag}on.txt"; }
+  done
+done
 
 echo "outofcore: $pass passed, $fail failed"
 [ "$fail" -eq 0 ]

@@ -5,6 +5,8 @@
  * one stderr line, counted once, never read again, and stood in for by its
  * nearest intact ancestor (damaged ancestors skipped); a damaged root has
  * none; a failure that is not damage is passed on, not stood in for.
+ * Prefetch by coherence: a prediction is read in order, counted, used, and
+ * cancelled; it never evicts a brick of the current or previous frame.
  *
  * The store: demo 48^3 in bricks of 16 (3 levels: 1, 8 and 64 bricks), the
  * root alone in coarse.bwd, the rest in 3 shards.
@@ -352,12 +354,197 @@ static void test_remote_damage(void **state)
     store_close(s);
 }
 
+/* Prefetch by coherence (fetch.h): the prediction is read in its order into
+ * the RAM cache, counted as prefetched and, once acquired, as used; a
+ * cancelled prediction fetches nothing more; prefetch takes free budget and
+ * stale entries only, never an entry the current or the previous frame
+ * used, and the budget holds. */
+static int64_t hook_ids[64];
+static int hook_n;
+
+static void hook(void *ctx, int64_t id)
+{
+    (void)ctx;
+    if (hook_n < 64)
+        hook_ids[hook_n] = id;
+    hook_n++;
+}
+
+static void test_prefetch_and_cancel(void **state)
+{
+    (void)state;
+    struct store *s = store_open(dir);
+    assert_non_null(s);
+    const struct oct_layout *lay = store_layout(s);
+    const struct oct_level *lv = &lay->level[lay->nlevels - 1];
+    assert_int_equal(lv->count, 64);
+    int64_t ids[64];
+    for (int i = 0; i < 64; i++)
+        ids[i] = lv->first + 63 - i;   /* not store order */
+    struct fetcher *f = fetcher_create(s, 16u << 20, NULL);
+    assert_non_null(f);
+    struct brick_source src;
+    fetcher_set_prefetch_per_poll(f, 2);   /* before fetcher_source: the poll hook */
+    fetcher_source(f, &src);
+    assert_non_null(src.poll);
+    hook_n = 0;
+    fetcher_set_prefetch_hook(f, hook, NULL);
+    assert_int_equal(fetcher_predict(f, ids, 64), 0);
+    assert_int_equal(fetcher_predict_left(f), 64);
+    assert_int_equal(fetcher_prefetch(f, 5), 5);
+    assert_int_equal(hook_n, 5);
+    for (int i = 0; i < 5; i++)
+        assert_int_equal(hook_ids[i], ids[i]);
+    /* the poll hook fetches per_poll bricks */
+    src.poll(src.ctx);
+    assert_int_equal(hook_n, 7);
+    assert_int_equal(hook_ids[6], ids[6]);
+    /* a view change: nothing of the old prediction after it */
+    fetcher_predict_cancel(f);
+    assert_int_equal(fetcher_predict_left(f), 0);
+    assert_int_equal(fetcher_prefetch(f, INT64_MAX), 0);
+    src.poll(src.ctx);
+    assert_int_equal(hook_n, 7);
+    struct fetch_stats st;
+    fetcher_get_stats(f, &st);
+    uint64_t bytes = 0;
+    for (int i = 0; i < 7; i++)
+        bytes += store_brick(s, ids[i])->size;
+    assert_int_equal(st.prefetch_bricks, 7);
+    assert_int_equal(st.prefetch_bytes, bytes);
+    assert_int_equal(st.local_bytes, bytes);       /* a source of its own too */
+    assert_int_equal(st.ram_misses, 0);
+    /* the prefetched ones are hits, counted as used; the 8th is a miss */
+    uint64_t used = 0;
+    for (int i = 0; i < 8; i++) {
+        const void *p = src.acquire(src.ctx, ids[i]);
+        assert_non_null(p);
+        src.release(src.ctx, ids[i]);
+        if (i < 7)
+            used += store_brick(s, ids[i])->size;
+    }
+    fetcher_get_stats(f, &st);
+    assert_int_equal(st.ram_hits, 7);
+    assert_int_equal(st.ram_misses, 1);
+    assert_int_equal(st.prefetch_used_bytes, used);
+    /* used once: acquiring again adds no used bytes */
+    assert_non_null(src.acquire(src.ctx, ids[0]));
+    src.release(src.ctx, ids[0]);
+    fetcher_get_stats(f, &st);
+    assert_int_equal(st.prefetch_used_bytes, used);
+    fetcher_destroy(f);
+    store_close(s);
+}
+
+static void test_prefetch_spares_the_frames_bricks(void **state)
+{
+    (void)state;
+    struct store *s = store_open(dir);
+    assert_non_null(s);
+    const struct oct_layout *lay = store_layout(s);
+    const struct oct_level *lv = &lay->level[lay->nlevels - 1];
+    /* eight finest bricks of one size: a budget of four */
+    int64_t ids[8];
+    int n = 0;
+    uint64_t size = store_brick(s, lv->first)->size;
+    for (int64_t i = 0; i < lv->count && n < 8; i++)
+        if (store_brick(s, lv->first + i)->size == size)
+            ids[n++] = lv->first + i;
+    assert_int_equal(n, 8);
+    struct fetcher *f = fetcher_create(s, 4 * (size_t)size, NULL);
+    assert_non_null(f);
+    struct brick_source src;
+    fetcher_source(f, &src);
+    hook_n = 0;
+    fetcher_set_prefetch_hook(f, hook, NULL);
+    fetcher_frame_begin(f);
+    for (int i = 0; i < 4; i++) {   /* this frame fills the budget */
+        assert_non_null(src.acquire(src.ctx, ids[i]));
+        src.release(src.ctx, ids[i]);
+    }
+    assert_int_equal(fetcher_predict(f, ids + 4, 4), 0);
+    assert_int_equal(fetcher_prefetch(f, INT64_MAX), 0);   /* used in this frame */
+    fetcher_frame_begin(f);
+    assert_int_equal(fetcher_prefetch(f, INT64_MAX), 0);   /* used in the previous one */
+    assert_int_equal(fetcher_predict_left(f), 4);          /* kept for later */
+    fetcher_frame_begin(f);
+    assert_int_equal(fetcher_prefetch(f, INT64_MAX), 4);   /* stale now: they give way */
+    assert_int_equal(hook_n, 4);
+    struct fetch_stats st;
+    fetcher_get_stats(f, &st);
+    assert_int_equal(st.prefetch_bytes, 4 * size);
+    for (int i = 4; i < 8; i++) {
+        assert_non_null(src.acquire(src.ctx, ids[i]));
+        src.release(src.ctx, ids[i]);
+    }
+    fetcher_get_stats(f, &st);
+    assert_int_equal(st.ram_hits, 4);
+    assert_int_equal(st.prefetch_used_bytes, 4 * size);
+    assert_true(st.ram_peak <= 4 * size);
+    fetcher_destroy(f);
+    store_close(s);
+}
+
+/* Owner readahead: a plan over the local shards hints every planned brick
+ * (the window is larger than this store), each shard's bricks in merged
+ * runs; an empty plan is fine; off plans nothing. */
+static void test_readahead(void **state)
+{
+    (void)state;
+    struct store *s = store_open(dir);
+    assert_non_null(s);
+    const struct store_meta *m = store_meta(s);
+    for (int k = 0; k < m->nshards; k++)
+        assert_int_equal(store_open_shard(s, k), 0);
+    const struct oct_layout *lay = store_layout(s);
+    const struct oct_level *lv = &lay->level[lay->nlevels - 1];
+    int64_t ids[64];
+    float pos[64];
+    uint64_t sum = 0;
+    for (int i = 0; i < 64; i++) {
+        ids[i] = lv->first + (i * 37) % 64;
+        pos[i] = (float)i / 64.0f;
+        sum += store_brick(s, ids[i])->size;
+    }
+    struct fetcher *f = fetcher_create(s, 16u << 20, NULL);
+    assert_non_null(f);
+    struct brick_source src;
+    fetcher_source(f, &src);
+    assert_null(src.poll);                 /* nothing to poll for */
+    assert_int_equal(fetcher_readahead(f, ids, pos, 64, 64), 0);
+    struct fetch_stats st;
+    fetcher_get_stats(f, &st);
+    assert_int_equal(st.readahead_bytes, 0);   /* off */
+    fetcher_set_readahead(f, 1);
+    fetcher_source(f, &src);
+    assert_non_null(src.poll);
+    assert_int_equal(fetcher_readahead(f, ids, pos, 0, 0), 0);
+    assert_int_equal(fetcher_readahead(f, ids, pos, 64, 64), 0);
+    fetcher_get_stats(f, &st);
+    /* merged runs may span the gaps between planned bricks, never more
+     * than the shards hold */
+    uint64_t shards = 0;
+    for (int64_t id = 0; id < lay->nbricks; id++)
+        if (store_brick(s, id)->shard >= 0)
+            shards += store_brick(s, id)->size;
+    assert_true(st.readahead_bytes >= sum && st.readahead_bytes <= shards);
+    /* hinted once: polls add nothing */
+    src.poll(src.ctx);
+    fetcher_get_stats(f, &st);
+    assert_true(st.readahead_bytes <= shards);
+    fetcher_destroy(f);
+    store_close(s);
+}
+
 int main(void)
 {
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(test_local_damage_stands_in_from_ancestors),
         cmocka_unit_test(test_damaged_root_has_no_stand_in),
         cmocka_unit_test(test_remote_damage),
+        cmocka_unit_test(test_prefetch_and_cancel),
+        cmocka_unit_test(test_prefetch_spares_the_frames_bricks),
+        cmocka_unit_test(test_readahead),
     };
     return cmocka_run_group_tests(tests, setup, teardown);
 }

@@ -24,6 +24,7 @@ struct bricker {
     const struct oct_layout *lay;
     int vsize;
     int row_mode;
+    int nodata;              /* stored 0 is no data: averages skip it */
     void *plane;             /* one brick z-plane */
     uint8_t *scratch;        /* rgba8: three one-channel planes for
                                 downsample_rgba8 */
@@ -101,6 +102,7 @@ struct bricker *bricker_create(struct store_writer *w, enum bw_type type, int ro
     b->lay = store_writer_layout(w);
     b->vsize = (int)bw_type_size(type);
     b->row_mode = row_mode;
+    b->nodata = type == BW_U16 && store_writer_meta(w)->nodata;
     b->plane = malloc((size_t)b->lay->brick * (size_t)b->lay->brick * (size_t)b->vsize);
     if (!b->plane)
         goto nomem;
@@ -218,6 +220,36 @@ static void downsample_rgba8(const uint8_t *a, const uint8_t *bb, uint8_t *out,
     }
 }
 
+/* With no data (stored 0): each coarse voxel is the rounded mean of the
+ * valid (non-zero) voxels under it, 0 when there are none; same geometry as
+ * downsample_uint16_t.  The mean of values >= 1 is >= 1, so valid stays
+ * valid. */
+static void downsample_valid16(const uint16_t *a, const uint16_t *bb, uint16_t *out,
+                               int64_t fx, int64_t fy, int64_t cx, int64_t cy, int sx,
+                               int sy)
+{
+    const uint16_t *src[2] = {a, bb};
+    int ns = bb ? 2 : 1;
+    for (int64_t j = 0; j < cy; j++) {
+        int64_t yy[2] = {sy ? 2 * j : j, sy && 2 * j + 1 < fy ? 2 * j + 1 : -1};
+        for (int64_t i = 0; i < cx; i++) {
+            int64_t xx[2] = {sx ? 2 * i : i, sx && 2 * i + 1 < fx ? 2 * i + 1 : -1};
+            uint32_t sum = 0, cnt = 0;
+            for (int s = 0; s < ns; s++)
+                for (int q = 0; q < 2; q++)
+                    for (int r = 0; r < 2 && yy[q] >= 0; r++) {
+                        uint16_t v;
+                        if (xx[r] < 0)
+                            continue;
+                        v = src[s][yy[q] * fx + xx[r]];
+                        sum += v;
+                        cnt += v != 0;
+                    }
+            out[j * cx + i] = cnt ? (uint16_t)((sum + cnt / 2) / cnt) : 0;
+        }
+    }
+}
+
 static void downsample(const struct bricker *b, int l, const void *a, const void *bb,
                        void *out)
 {
@@ -226,6 +258,9 @@ static void downsample(const struct bricker *b, int l, const void *a, const void
     if (b->vsize == 4)
         downsample_rgba8(a, bb, out, b->scratch, fine->dims[0], fine->dims[1],
                          coarse->dims[0], coarse->dims[1], sx, sy);
+    else if (b->nodata)
+        downsample_valid16(a, bb, out, fine->dims[0], fine->dims[1], coarse->dims[0],
+                           coarse->dims[1], sx, sy);
     else if (b->vsize == 1)
         downsample_uint8_t(a, bb, out, fine->dims[0], fine->dims[1], coarse->dims[0],
                            coarse->dims[1], sx, sy);

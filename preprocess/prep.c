@@ -39,6 +39,15 @@ static char *metadata_json(const struct prep_opts *o, const struct vol_info *vi,
     cJSON_AddBoolToObject(map, "declared_range", vi->have_range);
     if (vi->have_range)
         cJSON_AddNumberToObject(map, "clamped_voxels", (double)vi->clamped);
+    if (vi->inf_count)
+        cJSON_AddNumberToObject(map, "infinite_voxels", (double)vi->inf_count);
+    if (vi->nodata) {
+        cJSON *nd = cJSON_CreateObject();
+        cJSON_AddItemToObject(root, "no_data", nd);
+        cJSON_AddNumberToObject(nd, "stored", 0);
+        cJSON_AddNumberToObject(nd, "voxels", (double)vi->nan_count);
+        cJSON_AddStringToObject(nd, "input", "NaN");
+    }
     char *s = cJSON_PrintUnformatted(root);
     cJSON_Delete(root);
     return s;
@@ -81,6 +90,7 @@ int prep_store(const struct prep_opts *o, struct prep_result *r)
     m.input_type = vi->input_type;
     m.map_lo = vi->map_lo;
     m.map_hi = vi->map_hi;
+    m.nodata = vi->nodata;
     m.nshards = o->shards ? o->shards : 1;
     if (!(w = store_writer_create(o->out, &m, o->replicated_max ? o->replicated_max
                                                                 : STORE_REPLICATED_MAX,
@@ -150,6 +160,9 @@ int prep_store(const struct prep_opts *o, struct prep_result *r)
     r->map_lo = m.map_lo;
     r->map_hi = m.map_hi;
     r->clamped = vi->clamped;
+    r->nodata = vi->nodata;
+    r->nan_count = vi->nan_count;
+    r->inf_count = vi->inf_count;
     if (!(json = metadata_json(o, vi, &m))) {
         rc = bw_error(BW_ENOMEM, "no memory for metadata");
         goto out;

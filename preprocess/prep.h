@@ -34,6 +34,9 @@ struct prep_result {
     int have_range;           /* the mapping is a declared range */
     double map_lo, map_hi;    /* the store's value mapping */
     int64_t clamped;          /* voxels outside the declared range, clamped */
+    int nodata;               /* stored 0 is no data */
+    int64_t nan_count;        /* NaN voxels, stored as no data */
+    int64_t inf_count;        /* +-Inf voxels, stored at the range ends */
 };
 
 /* Runs the job.  0, or a negative BW_E* code with the message; on failure

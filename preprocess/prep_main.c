@@ -169,6 +169,14 @@ int main(int argc, char **argv)
         fprintf(stderr, "brickwall-prep: warning: %s: %lld voxels outside the declared "
                 "range [%g, %g] were clamped to it\n", a.vol.path ? a.vol.path : a.out,
                 (long long)r.clamped, r.map_lo, r.map_hi);
+    if (r.inf_count > 0)
+        fprintf(stderr, "brickwall-prep: warning: %s: %lld voxels are +-Inf, stored at "
+                "the ends of the value range [%g, %g]\n", a.vol.path ? a.vol.path : a.out,
+                (long long)r.inf_count, r.nodata ? r.map_lo + (r.map_hi - r.map_lo) / 65535.0
+                : r.map_lo, r.map_hi);
+    if (r.nodata)
+        printf("%s: %lld NaN voxels stored as no data (stored 0, transparent)\n", a.out,
+               (long long)r.nan_count);
     printf("%s: %lldx%lldx%lld %s (%s input), brick %d, %d levels, %lld bricks, "
            "%.1f MB in %.2f s (%.1f MB/s in), peak RSS %.1f MiB\n",
            a.out, (long long)r.dims[0], (long long)r.dims[1], (long long)r.dims[2],

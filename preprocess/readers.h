@@ -41,11 +41,13 @@ struct vol_src {
  * -BW_E* with one message naming path, the field and the value. */
 int vol__nrrd_describe(const char *path, struct vol_src *d);
 
-/* Parses and validates the NIfTI-1 header of path (.nii or .nii.gz) into *d.
+/* Parses and validates the NIfTI-1 or NIfTI-2 header of path (.nii or
+ * .nii.gz, either byte order) into *d.
  * 0, or -BW_E* with one message. */
 int vol__nifti_describe(const char *path, struct vol_src *d);
 
-/* 1 when the 348 bytes at hdr look like a NIfTI-1 header (either byte
+/* 1 when the n bytes at hdr look like a NIfTI-1 header (n >= 348) or a
+ * NIfTI-2 one (n >= 12; sizeof_hdr 540 and its magic) (either byte
  * order, single-file or pair magic), else 0. */
 int vol__nifti_sniff(const unsigned char *hdr, size_t n);
 

@@ -10,12 +10,16 @@
  *
  *   u8  -> u8   copied;           u16 -> u16  copied (byte-swapped if needed)
  *   i16 -> u16  through a 64 Ki entry table built from the mapping
- *   f32 -> u16  stored = round((v - lo) / (hi - lo) * 65535), clamped
+ *   f32 -> u16  stored = round((v - lo) / (hi - lo) * 65535), clamped;
+ *               when any voxel is NaN: NaN -> 0 (no data) and
+ *               stored = 1 + round((v - lo) / (hi - lo) * 65534), clamped
+ *               (+-Inf land on the ends either way)
  *   rgba8 -> rgba8 copied;        rgb8 -> rgba8  alpha 255 added
  *
  * where v is the physical value (NIfTI scl_slope/scl_inter applied) and
- * [lo, hi] is --range or the data's min/max, found by a first pass over the
- * stream, which is then reopened.  Memory is one CHUNK_BYTES buffer (plus the
+ * [lo, hi] is --range or the data's finite min/max, found by a first pass
+ * over the stream (always made for f32, to count NaN), which is then
+ * reopened.  Memory is one CHUNK_BYTES buffer (plus the
  * caller's slices), whatever the volume size.
  *
  * A gzip stream is read to its end after the last slice, so that zlib has
@@ -58,7 +62,9 @@ struct vol {
     int swap;                  /* multi-byte voxels need byte swapping */
     int have_scl;
     double slope, inter;
-    double lo, hi;             /* i16/f32: the physical values of 0, 65535 */
+    double lo, hi;             /* i16/f32: the physical values of 0, 65535
+                                  (with no data: of 1, 65535) */
+    int64_t scan_nan;          /* f32: NaN voxels the first pass saw */
     uint16_t *lut;             /* i16, and u8/u16 with a range: stored value
                                   per raw 8- or 16-bit pattern */
     unsigned char *outside;    /* with lut: 1 for the patterns outside the
@@ -398,6 +404,15 @@ static uint16_t map_u16(const struct vol *v, double x)
     return map_top(v, x, 65535.0);
 }
 
+/* f32 input: with no data (stored 0) valid values take 1..65535, +-Inf
+ * (already through physical()) the ends. */
+static uint16_t map_f32(const struct vol *v, double x)
+{
+    if (!v->info.nodata)
+        return map_u16(v, x);
+    return (uint16_t)(1 + map_top(v, x, 65534.0));
+}
+
 static int nan_error(const struct vol *v, int64_t index, float x)
 {
     int64_t nx = v->info.dims[0], ny = v->info.dims[1];
@@ -440,8 +455,11 @@ static int find_range(struct vol *v)
                 swap32(s, n);
             for (size_t i = 0; i < n; i++) {
                 double x;
-                if (!isfinite(s[i]))
-                    return nan_error(v, index + (int64_t)i, s[i]);
+                if (!isfinite(s[i])) {
+                    /* NaN is no data; +-Inf go to the range ends later */
+                    v->scan_nan += isnan(s[i]) != 0;
+                    continue;
+                }
                 x = physical(v, s[i]);
                 lo = x < lo ? x : lo;
                 hi = x > hi ? x : hi;
@@ -451,6 +469,9 @@ static int find_range(struct vol *v)
     }
     if ((rc = stream_finish(v)) < 0)
         return rc;
+    if (lo == INFINITY && hi == -INFINITY)
+        return bw_error(BW_EFORMAT, "%s: no finite voxel: all %lld voxels are NaN "
+                        "or infinite", v->src.data_path, (long long)nvox);
     if (!isfinite(lo) || !isfinite(hi) || !isfinite(hi - lo))
         return bw_error(BW_EFORMAT, "%s: the values span [%g, %g] (after "
                         "scl_slope %g, scl_inter %g), which a double cannot "
@@ -515,11 +536,22 @@ static int convert(struct vol *v, size_t n, uint16_t *out, int64_t index)
         return 0;
     }
     const float *s = v->buf;
+    int64_t nan = 0, inf = 0;
     for (size_t i = 0; i < n; i++) {
-        if (isnan(s[i]))
-            return nan_error(v, index + (int64_t)i, s[i]);
-        out[i] = map_u16(v, physical(v, s[i]));
+        if (!isfinite(s[i])) {
+            if (isnan(s[i])) {
+                if (!v->info.nodata)  /* the first pass saw none */
+                    return nan_error(v, index + (int64_t)i, s[i]);
+                nan++;
+                out[i] = 0;
+                continue;
+            }
+            inf++;
+        }
+        out[i] = map_f32(v, physical(v, s[i]));
     }
+    v->info.nan_count += nan;
+    v->info.inf_count += inf;
     return 0;
 }
 
@@ -682,15 +714,19 @@ static int open_file(struct vol *v, const struct vol_opts *o)
     case BW_I16:
     case BW_F32:
         v->info.stored_type = BW_U16;
-        if (o->have_range || d->have_range) {
-            v->lo = o->have_range ? o->range[0] : d->range[0];
-            v->hi = o->have_range ? o->range[1] : d->range[1];
-            v->info.have_range = 1;
-        } else {
+        /* f32 is always read once first, for NaN even where the range is
+         * declared: the value mapping depends on whether there is no data. */
+        if (d->type == BW_F32 || !(o->have_range || d->have_range)) {
             if ((rc = stream_open(v)) < 0 || (rc = find_range(v)) < 0)
                 return rc;
             stream_close(v);
         }
+        if (o->have_range || d->have_range) {
+            v->lo = o->have_range ? o->range[0] : d->range[0];
+            v->hi = o->have_range ? o->range[1] : d->range[1];
+            v->info.have_range = 1;
+        }
+        v->info.nodata = v->scan_nan > 0;
         v->info.map_lo = v->lo;
         /* A constant volume maps to stored 0; a map of width 1 (or wide
          * enough to move a value of lo's magnitude, or below lo where
@@ -704,6 +740,17 @@ static int open_file(struct vol *v, const struct vol_opts *o)
                 v->info.map_hi = v->lo;
                 v->info.map_lo = v->lo - w;
             }
+        }
+        if (v->info.nodata) {
+            /* Stored 0 is no data; valid values take 1..65535, so stored 1
+             * is lo and the mapping's 0 lies one step of 65534 below. */
+            double w = v->info.map_hi - v->info.map_lo;
+            v->info.map_lo = v->lo - w / 65534.0;
+            v->info.map_hi = v->lo + w;
+            if (!isfinite(v->info.map_lo) || !isfinite(v->info.map_hi))
+                return bw_error(BW_EFORMAT, "%s: the values span [%g, %g], which "
+                                "a mapping with a no-data value cannot hold",
+                                v->src.data_path, v->lo, v->hi);
         }
         if (d->type == BW_I16 && (rc = build_lut(v)) < 0)
             return rc;

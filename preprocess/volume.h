@@ -1,6 +1,6 @@
 /*
  * volume.h - streaming readers for input volumes: raw, NRRD (.nrrd/.nhdr,
- * raw and gzip encodings), NIfTI-1 (.nii/.nii.gz), grey TIFF (one multi-page
+ * raw and gzip encodings), NIfTI-1 and -2 (.nii/.nii.gz), grey TIFF (one multi-page
  * file or a folder of slices), and synthetic volumes.
  *
  * A reader delivers z-slices in order, already converted to the stored type:
@@ -8,6 +8,8 @@
  * input's [min, max] (found by a first streaming pass) or over a declared
  * range (--range, or NRRD's min/max fields), which on u8/u16 input is
  * stretched over 0..255/65535 (values outside it clamped and counted).
+ * f32 NaN is no data: when the input has any, stored 0 is reserved for it
+ * and the valid values take 1..65535; +-Inf are mapped to the range ends.
  * NIfTI scl_slope/scl_inter (slope != 0) is folded into the recorded value
  * mapping, never into the stored values of u8/u16 input.  Memory use is a few
  * slices, whatever the volume size.
@@ -57,6 +59,11 @@ struct vol_info {
                                  or the header's: NRRD min/max) */
     int64_t clamped;          /* voxels read so far that lay outside the
                                  declared range and were clamped to it */
+    int nodata;               /* f32 input with NaN: stored 0 is no data,
+                                 valid values are stored 1..65535 and
+                                 map_lo is the (unused) value of stored 0 */
+    int64_t nan_count;        /* NaN voxels read so far (stored 0) */
+    int64_t inf_count;        /* +-Inf voxels read so far (at the range ends) */
     char source[512];         /* the path, or the synthetic spec */
 };
 

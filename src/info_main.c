@@ -47,6 +47,10 @@ static void summary(const struct store *s)
     printf("spacing    %g %g %g\n", m->spacing[0], m->spacing[1], m->spacing[2]);
     if (m->type == BW_RGBA8)
         printf("mapping    colour: TF over luminance (Rec. 709) or one channel, 0..255\n");
+    else if (m->nodata)
+        printf("mapping    stored 1 = %.9g, stored 65535 = %.9g (input units)\n"
+               "no data    %lld voxels (NaN in the input), stored as 0, transparent\n",
+               store_to_input(s, 1), m->map_hi, (long long)m->nodata_voxels);
     else
         printf("mapping    stored 0 = %g, stored %d = %g (input units)\n", m->map_lo,
                m->type == BW_U8 ? 255 : 65535, m->map_hi);

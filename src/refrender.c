@@ -39,6 +39,7 @@ struct refsrc {
     double voxel[3];
     float *v;
     double map_lo, map_div, map_range;
+    int nodata;               /* stored 0 is no data (store.h) */
     /* function */
     refsrc_fn fn;
     void *ctx;
@@ -136,6 +137,7 @@ struct refsrc *refsrc_from_store(struct store *st, int level)
     s->map_lo = m->map_lo;
     s->map_div = m->type == BW_U8 ? 255.0 : 65535.0;
     s->map_range = m->map_hi - m->map_lo;
+    s->nodata = m->nodata;
     if ((rc = grid_alloc(s)) < 0)
         goto out;
     for (int64_t i = 0; i < lv->count; i++) {
@@ -258,8 +260,9 @@ void refsrc_box(const struct refsrc *src, double lo[3], double hi[3])
 
 double refsrc_s0(const struct refsrc *src) { return src->s0; }
 
-/* Trilinear between voxel centres, clamped to the edge voxels. */
-static double grid_sample(const struct refsrc *s, const double p[3])
+/* Trilinear between voxel centres, clamped to the edge voxels, in stored
+ * units. */
+static double grid_stored(const struct refsrc *s, const double p[3])
 {
     int64_t i0[3], step[3];
     double f[3], c[2][2][2];
@@ -294,8 +297,12 @@ static double grid_sample(const struct refsrc *s, const double p[3])
     double y11 = g0 * c[1][1][0] + f[0] * c[1][1][1];
     double z0 = g1 * y00 + f[1] * y01;
     double z1 = g1 * y10 + f[1] * y11;
-    double v = g2 * z0 + f[2] * z1;
-    return s->map_lo + v / s->map_div * s->map_range;
+    return g2 * z0 + f[2] * z1;
+}
+
+static double grid_sample(const struct refsrc *s, const double p[3])
+{
+    return s->map_lo + grid_stored(s, p) / s->map_div * s->map_range;
 }
 
 double refsrc_sample(const struct refsrc *src, const double p[3])
@@ -349,7 +356,20 @@ static void composite(const struct refsrc *src, const struct tf *tf,
     double p[3], c[4];
     for (int k = 0; k < 3; k++)
         p[k] = e[k] + t * d[k];
-    tf_eval(tf, refsrc_sample(src, p), c);
+    if (src->nodata) {
+        /* Below stored 1 a sample mixes in no data: the TF at stored 1,
+         * its L = log1p(-a) scaled by the stored value (0: transparent),
+         * as the renderer's table interpolates it. */
+        double v = grid_stored(src, p);
+        if (v < 1) {
+            tf_eval(tf, src->map_lo + 1 / src->map_div * src->map_range, c);
+            c[3] = c[3] >= 1 ? (v > 0 ? 1 : 0) : -expm1(v * log1p(-c[3]));
+        } else {
+            tf_eval(tf, src->map_lo + v / src->map_div * src->map_range, c);
+        }
+    } else {
+        tf_eval(tf, refsrc_sample(src, p), c);
+    }
     double a = tf_correct_opacity(c[3], r);
     double w = a * (1.0 - acc[3]);
     acc[0] += c[0] * w;

@@ -172,7 +172,8 @@ int renderer_set_tf(struct renderer *r, const struct tf *tf)
     tf_preint_free(&r->pre);
     cull_tf_free(&r->ctf);
     r->have_tf = 0;
-    int rc = tf_table_build(tf, m->type, m->map_lo, m->map_hi, &r->tab);
+    int rc = (m->nodata ? tf_table_build_nodata : tf_table_build)(tf, m->type, m->map_lo,
+                                                                  m->map_hi, &r->tab);
     if (rc == 0)
         rc = cull_tf_build(&r->tab, &r->ctf);
     if (rc == 0 && r->o.classify == BW_CLASSIFY_PRE) {

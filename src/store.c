@@ -33,6 +33,8 @@
 #include "store.h"
 #include "crc32c.h"
 
+#include <cjson/cJSON.h>
+
 #include <dirent.h>
 #include <pthread.h>
 #include <errno.h>
@@ -284,6 +286,38 @@ static int check_shard_header(const struct store *s, const unsigned char *h,
 
 /* ---- reading ---- */
 
+/* Version 3: the JSON's "no_data" {"stored": 0, "voxels": N}, when there,
+ * makes stored 0 no data (u16 stores only). */
+static int parse_nodata(struct store *s, const char *path)
+{
+    cJSON *root = cJSON_Parse(s->json), *nd, *st, *vox;
+    int rc = 0;
+    if (root == NULL)
+        return bw_error(BW_EFORMAT, "%s: field 'JSON metadata': not valid JSON", path);
+    nd = cJSON_GetObjectItemCaseSensitive(root, "no_data");
+    if (nd != NULL) {
+        st = cJSON_GetObjectItemCaseSensitive(nd, "stored");
+        vox = cJSON_GetObjectItemCaseSensitive(nd, "voxels");
+        if (!cJSON_IsNumber(st) || st->valuedouble != 0)
+            rc = bw_error(BW_EFORMAT, "%s: field 'no_data.stored': must be 0", path);
+        else if (!cJSON_IsNumber(vox) || !(vox->valuedouble >= 0) ||
+                 vox->valuedouble > 9.007199254740992e15 ||
+                 vox->valuedouble != floor(vox->valuedouble))
+            rc = bw_error(BW_EFORMAT, "%s: field 'no_data.voxels': must be a whole "
+                          "number >= 0", path);
+        else if (s->meta.type != BW_U16)
+            rc = bw_error(BW_EFORMAT, "%s: field 'no_data': only a u16 store has a "
+                          "no-data value (stored type %s)", path,
+                          bw_type_name(s->meta.type));
+        else {
+            s->meta.nodata = 1;
+            s->meta.nodata_voxels = (int64_t)vox->valuedouble;
+        }
+    }
+    cJSON_Delete(root);
+    return rc;
+}
+
 static int parse_index(struct store *s, const unsigned char *buf, size_t len,
                        const char *path)
 {
@@ -427,7 +461,7 @@ static int parse_index(struct store *s, const unsigned char *buf, size_t len,
         return bw_error(BW_ENOMEM, "%s: no memory for JSON", path);
     memcpy(s->json, p, json_bytes);
     s->json[json_bytes] = '\0';
-    return 0;
+    return s->version >= 3 ? parse_nodata(s, path) : 0;
 }
 
 static int slurp(const char *path, unsigned char **out, size_t *len)
@@ -615,6 +649,13 @@ void store_value_range(const struct store *s, double *lo, double *hi)
     unsigned mn = 65535, mx = 0;
     for (int64_t i = 0; i < lv->count; i++) {
         const struct store_brick *b = &s->bricks[lv->first + i];
+        if (s->meta.nodata && b->vmax == 0)
+            continue;                   /* no data at all */
+        if (s->meta.nodata && b->vmin == 0) {
+            mn = 1 < mn ? 1 : mn;
+            mx = b->vmax > mx ? b->vmax : mx;
+            continue;
+        }
         mn = b->vmin < mn ? b->vmin : mn;
         mx = b->vmax > mx ? b->vmax : mx;
     }
@@ -1006,6 +1047,8 @@ fail:
 }
 
 const struct oct_layout *store_writer_layout(const struct store_writer *w) { return &w->lay; }
+
+const struct store_meta *store_writer_meta(const struct store_writer *w) { return &w->meta; }
 
 const struct store_brick *store_writer_brick(const struct store_writer *w, int64_t id)
 {

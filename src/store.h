@@ -24,8 +24,21 @@
  * and [floor, ceil] of its voxels' luminance, so empty-space skipping works
  * on whichever scalar is chosen.  The value mapping is the identity 0..255.
  *
- * Versions: 2 (this one) has 72-byte brick entries (the channel ranges);
- * version-1 stores (64-byte entries, grey only) still open read-only.
+ * No data (version 3): a grey u16 store whose JSON metadata has
+ *   "no_data": {"stored": 0, "voxels": N}
+ * reserves stored value 0 for voxels without data (NaN in a float input:
+ * N of them); valid voxels are stored 1..65535, and the value mapping's
+ * map_lo is the (never drawn) value of stored 0, one step below the valid
+ * minimum.  Coarser levels average only the valid voxels under a coarse
+ * one (0 where there are none); a brick's vmin is 0 when it holds no data.
+ * The renderer's TF table makes stored 0 fully transparent
+ * (tf_table_build_nodata), so a sample interpolated between a valid voxel
+ * and no data is classified as it would be were the no-data voxel a valid
+ * one at that transparent value.
+ *
+ * Versions: 3 (this one) is 2 with the no-data metadata; 2 has 72-byte
+ * brick entries (the channel ranges); version-1 stores (64-byte entries,
+ * grey only) and version 2 still open read-only.
  *
  * Writing is atomic: everything is written into STORE.tmp.PID/, fsynced, and
  * renamed to STORE only when complete.
@@ -39,7 +52,7 @@
 #include <stdint.h>
 #include <stddef.h>
 
-#define STORE_VERSION 2
+#define STORE_VERSION 3
 #define STORE_VERSION_MIN 1  /* oldest version store_open() reads */
 #define STORE_REPLICATED (-1)     /* shard number of the replicated part */
 #define STORE_REPLICATED_MAX (4u << 20)  /* default budget of coarse.bwd */
@@ -57,6 +70,8 @@ struct store_meta {
     int nshards;
     int nreplicated;            /* levels 0..nreplicated-1 live in coarse.bwd */
     uint8_t uuid[16];
+    int nodata;                 /* stored 0 is no data (u16 only; see above) */
+    int64_t nodata_voxels;      /* input voxels without data (NaN) */
 };
 
 struct store_brick {
@@ -115,7 +130,9 @@ double store_to_input(const struct store *s, double stored);
 double store_from_input(const struct store *s, double input);
 
 /* Exact value range of the finest level (from the bricks' min/max), in
- * input units. */
+ * input units; in a store with no data, of the valid values (a brick's
+ * vmin 0 counts as 1, the valid minimum, so it is exact when no --range
+ * was given at prep). */
 void store_value_range(const struct store *s, double *lo, double *hi);
 
 /* Overrides where shard k is opened from (before it is first used). */
@@ -165,6 +182,8 @@ struct store_writer *store_writer_create(const char *dir,
                                          const struct store_meta *meta,
                                          size_t replicated_max, int force);
 const struct oct_layout *store_writer_layout(const struct store_writer *w);
+/* The meta the writer was created with. */
+const struct store_meta *store_writer_meta(const struct store_writer *w);
 /* The planned entry of brick id (shard, offset, size; range and CRC once
  * done). */
 const struct store_brick *store_writer_brick(const struct store_writer *w,

@@ -802,10 +802,40 @@ void tf_eval(const struct tf *tf, double x, double rgba[4])
 
 /* ---- lookup table ---- */
 
+/* Allocates t's n entries and fills them from the float lo and scale the
+ * kernel uses (t->lo, t->scale set). */
+static int fill_table(const struct tf *tf, double map_lo, double map_hi, double full,
+                      int n, struct tf_table *t)
+{
+    double lo, span, scale;
+    t->rgbl = malloc((size_t)n * 4 * sizeof *t->rgbl);
+    if (!t->rgbl)
+        return bw_error(BW_ENOMEM, "tf '%s': out of memory for a %d-entry "
+                        "table", tf->name, n);
+    t->n = n;
+    /* Entry positions from the float lo and scale the kernel uses. */
+    lo = t->lo;
+    scale = t->scale;
+    span = map_hi - map_lo;
+    for (int i = 0; i < n; i++) {
+        double s = lo + i / scale, rgba[4], L;
+        /* s * span / full: exactly s when the mapping is 0..full. */
+        tf_eval(tf, map_lo + s * span / full, rgba);
+        L = rgba[3] >= 1 ? TF_LMIN : log1p(-rgba[3]);
+        if (!(L >= TF_LMIN))
+            L = TF_LMIN;
+        t->rgbl[4 * i] = (float)rgba[0];
+        t->rgbl[4 * i + 1] = (float)rgba[1];
+        t->rgbl[4 * i + 2] = (float)rgba[2];
+        t->rgbl[4 * i + 3] = (float)L;
+    }
+    return 0;
+}
+
 int tf_table_build(const struct tf *tf, enum bw_type stored, double map_lo,
                    double map_hi, struct tf_table *t)
 {
-    double full, lo, span, scale;
+    double full;
     int n;
 
     memset(t, 0, sizeof *t);
@@ -845,27 +875,36 @@ int tf_table_build(const struct tf *tf, enum bw_type stored, double map_lo,
         return bw_error(BW_EARG, "tf '%s': stored type %s has no table "
                         "(u8 and u16 only)", tf->name, bw_type_name(stored));
     }
-    t->rgbl = malloc((size_t)n * 4 * sizeof *t->rgbl);
-    if (!t->rgbl)
-        return bw_error(BW_ENOMEM, "tf '%s': out of memory for a %d-entry "
-                        "table", tf->name, n);
-    t->n = n;
-    /* Entry positions from the float lo and scale the kernel uses. */
-    lo = t->lo;
-    scale = t->scale;
-    span = map_hi - map_lo;
-    for (int i = 0; i < n; i++) {
-        double s = lo + i / scale, rgba[4], L;
-        /* s * span / full: exactly s when the mapping is 0..full. */
-        tf_eval(tf, map_lo + s * span / full, rgba);
-        L = rgba[3] >= 1 ? TF_LMIN : log1p(-rgba[3]);
-        if (!(L >= TF_LMIN))
-            L = TF_LMIN;
-        t->rgbl[4 * i] = (float)rgba[0];
-        t->rgbl[4 * i + 1] = (float)rgba[1];
-        t->rgbl[4 * i + 2] = (float)rgba[2];
-        t->rgbl[4 * i + 3] = (float)L;
-    }
+    return fill_table(tf, map_lo, map_hi, full, n, t);
+}
+
+int tf_table_build_nodata(const struct tf *tf, enum bw_type stored, double map_lo,
+                          double map_hi, struct tf_table *t)
+{
+    double tlo, thi, s1, full = stored == BW_U8 ? 255 : 65535;
+    int n, rc;
+
+    memset(t, 0, sizeof *t);
+    if (stored != BW_U8 && stored != BW_U16)
+        return bw_error(BW_EARG, "tf '%s': stored type %s has no table "
+                        "(u8 and u16 only)", tf->name, bw_type_name(stored));
+    if (!isfinite(map_lo) || !isfinite(map_hi) || map_hi == map_lo)
+        return bw_error(BW_EARG,
+                        "tf '%s': value mapping [%.15g, %.15g] is empty",
+                        tf->name, map_lo, map_hi);
+    /* One entry per stored value from 0 up to the TF's top (held beyond). */
+    tf_range(tf, &tlo, &thi);
+    s1 = fmax((tlo - map_lo) / (map_hi - map_lo) * full,
+              (thi - map_lo) / (map_hi - map_lo) * full);
+    n = !(s1 < full) ? (int)full + 1 : s1 < 1 ? 2 : (int)ceil(s1) + 1;
+    t->lo = 0;
+    t->scale = 1;
+    if ((rc = fill_table(tf, map_lo, map_hi, full, n, t)) < 0)
+        return rc;
+    t->rgbl[0] = t->rgbl[4];
+    t->rgbl[1] = t->rgbl[5];
+    t->rgbl[2] = t->rgbl[6];
+    t->rgbl[3] = 0;              /* L = log1p(-0): no data is transparent */
     return 0;
 }
 

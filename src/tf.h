@@ -84,6 +84,17 @@ struct tf_table {
  * 0 or -BW_ENOMEM. */
 int tf_table_build(const struct tf *tf, enum bw_type stored, double map_lo,
                    double map_hi, struct tf_table *t);
+/* The table for a store with no data (store.h): stored 0 is no data.  One
+ * entry per stored value (lo 0, scale 1) from 0 up to the TF's top (at most
+ * the stored maximum, so at most 65536 entries); entry 0 is transparent
+ * (L = 0) with entry 1's colour, every other entry as tf_table_build's.  A
+ * value interpolated between no data (0) and valid stored value 1 is thus
+ * blended towards transparent, and one between 0 and a valid v classifies
+ * as v's neighbourhood of the TF says -- as if the no-data voxel held the
+ * value of stored 0 under a TF transparent there.  0, -BW_EARG or
+ * -BW_ENOMEM. */
+int tf_table_build_nodata(const struct tf *tf, enum bw_type stored, double map_lo,
+                          double map_hi, struct tf_table *t);
 void tf_table_free(struct tf_table *t);
 
 /*

@@ -575,11 +575,12 @@ static void test_version1_store(void **state)
     free(got);
     free(want);
 
-    /* version 3: refused, one line naming index.bwi and 'version' */
+    /* a version from the future: refused, one line naming index.bwi and
+     * 'version' */
     char *ip = strdup(file_path("v1", "index.bwi"));
     int fd = open(ip, O_RDWR);
     unsigned char h[160];
-    uint32_t v3 = 3, c;
+    uint32_t v3 = STORE_VERSION + 1, c;
     assert_true(fd >= 0);
     assert_int_equal(pread(fd, h, 160, 0), 160);
     memcpy(h + 8, &v3, 4);
@@ -588,7 +589,10 @@ static void test_version1_store(void **state)
     assert_int_equal(pwrite(fd, h, 160, 0), 160);
     close(fd);
     assert_null(store_open(file_path("v1", "")));
-    assert_non_null(strstr(bw_errmsg(), "index.bwi: field 'version': 3, this build reads 1..2"));
+    char want_msg[128];
+    snprintf(want_msg, sizeof want_msg, "index.bwi: field 'version': %d, this build reads 1..%d",
+             STORE_VERSION + 1, STORE_VERSION);
+    assert_non_null(strstr(bw_errmsg(), want_msg));
     assert_null(strchr(bw_errmsg(), '\n'));
     free(ip);
     free(vol);

@@ -307,6 +307,55 @@ static void test_window_parse(void **state)
     }
 }
 
+/* The no-data table: one entry per stored value from 0 up to the TF's top,
+ * entry 0 transparent with entry 1's colour, every other entry the TF at
+ * that stored value; a TF opaque at its low end still leaves 0 clear. */
+static void test_table_nodata(void **state)
+{
+    struct tf tf;
+    struct tf_table t;
+    double map_lo = 1.0 - 4.0 / 65534, map_hi = 5.0;   /* stored 1 = 1.0 */
+    (void)state;
+    assert_int_equal(tf_parse("tests/data/paraview_tf.json", &tf), 0);
+    tf_rescale(&tf, 1.0, 3.0);      /* top at stored 1 + 2/4 * 65534 = 32768 */
+    assert_int_equal(tf_table_build_nodata(&tf, BW_U16, map_lo, map_hi, &t), 0);
+    assert_true(t.lo == 0 && t.scale == 1);
+    assert_int_equal(t.n, 32769);
+    assert_true(t.rgbl[3] == 0);
+    for (int c = 0; c < 3; c++)
+        assert_true(t.rgbl[c] == t.rgbl[4 + c]);
+    for (int i = 1; i < t.n; i += 997) {
+        double rgba[4];
+        tf_eval(&tf, map_lo + i * (map_hi - map_lo) / 65535, rgba);
+        assert_true(fabs(t.rgbl[4 * i] - rgba[0]) < 1e-6);
+        assert_true(fabs(t.rgbl[4 * i + 3] - (rgba[3] >= 1 ? TF_LMIN : log1p(-rgba[3]))) <
+                    1e-5 * (1 + fabs(t.rgbl[4 * i + 3])));
+    }
+    tf_table_free(&t);
+    /* A TF over the whole range and beyond: 65536 entries, no more. */
+    tf_rescale(&tf, 0.0, 9.0);
+    assert_int_equal(tf_table_build_nodata(&tf, BW_U16, map_lo, map_hi, &t), 0);
+    assert_int_equal(t.n, 65536);
+    tf_table_free(&t);
+    /* A TF below every stored value: two entries, 0 clear, 1 the TF's top. */
+    tf_rescale(&tf, -9.0, -8.0);
+    assert_int_equal(tf_table_build_nodata(&tf, BW_U16, map_lo, map_hi, &t), 0);
+    assert_int_equal(t.n, 2);
+    assert_true(t.rgbl[3] == 0);
+    tf_table_free(&t);
+    tf_free(&tf);
+    /* Opaque at the low end (grey's opacity reversed): entry 0 still clear. */
+    assert_int_equal(tf_parse("grey", &tf), 0);
+    tf.alpha[0].a = 0.6;
+    tf_rescale(&tf, 1.0, 5.0);
+    assert_int_equal(tf_table_build_nodata(&tf, BW_U16, map_lo, map_hi, &t), 0);
+    assert_true(t.rgbl[3] == 0 && t.rgbl[7] < -0.9);
+    tf_table_free(&t);
+    assert_int_equal(tf_table_build_nodata(&tf, BW_F32, 0, 1, &t), -BW_EARG);
+    assert_int_equal(tf_table_build_nodata(&tf, BW_U16, 2, 2, &t), -BW_EARG);
+    tf_free(&tf);
+}
+
 /* sRGB value of CIE lightness L with a = b = 0, from the definitions:
  * Y = ((L + 16) / 116)^3 (above the linear toe), then the sRGB curve. */
 static double grey_of_lightness(double L)
@@ -897,6 +946,7 @@ int main(void)
         cmocka_unit_test(test_rescale),
         cmocka_unit_test(test_fit_hu_and_window),
         cmocka_unit_test(test_window_parse),
+        cmocka_unit_test(test_table_nodata),
         cmocka_unit_test(test_colour_spaces),
         cmocka_unit_test(test_diverging_moreland),
         cmocka_unit_test(test_table_u16_window),

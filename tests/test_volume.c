@@ -982,7 +982,10 @@ static const struct {
     int when;
     const char *expect;
 } nii_bad[] = {
-    {"b1.nii", 0, BW_U8, N_SIZEOF, 540, AT_OPEN, "field 'sizeof_hdr': bad value 540"},
+    {"b1.nii", 0, BW_U8, N_SIZEOF, 541, AT_OPEN, "field 'sizeof_hdr': bad value 541 "
+     "(expected 348 for NIfTI-1 or 540 for NIfTI-2)"},
+    /* 540 says NIfTI-2, whose magic a NIfTI-1 layout lacks */
+    {"b1b.nii", 0, BW_U8, N_SIZEOF, 540, AT_OPEN, "bad magic (expected 'n+2'"},
     {"b2.nii", 0, BW_U8, N_MAGIC_PAIR, 0, AT_OPEN, ".hdr/.img pairs are not supported"},
     {"b3.nii", 0, BW_U8, N_MAGIC_BAD, 0, AT_OPEN, "bad magic"},
     {"b4.nii", 0, BW_U8, N_DIM0, 2, AT_OPEN, "field 'dim[0]': unsupported value 2"},
@@ -1097,25 +1100,62 @@ static void test_raw_malformed(void **state)
     none.path = dir;
     expect_fail(&none, AT_OPEN, dir, "not a regular file", "a directory");
 
-    /* NaN is an error naming the voxel, at open (min/max pass) ... */
+    /* NaN is no data: stored 0, valid values 1..65535 over the finite
+     * min/max (or --range), the mapping's 0 one step of 65534 below;
+     * +-Inf go to the range ends and are counted. */
     for (int i = 0; i < 64; i++)
         f[i] = (float)i;
     f[21] = NAN;
+    f[22] = INFINITY;
+    f[23] = -INFINITY;
     tpath(p, sizeof p, "nan.f32");
     write_file(p, f, sizeof f, NULL, 0);
     struct vol_opts fo = {.path = p, .dims = {4, 4, 4}, .type = BW_F32};
-    expect_fail(&fo, AT_OPEN, "nan.f32", "voxel 21 (x 1, y 1, z 1) is NaN", "NaN");
-    /* ... or while reading when --range skips that pass. */
-    fo.have_range = 1;
-    fo.range[0] = 0;
-    fo.range[1] = 1;
-    expect_fail(&fo, AT_READ, "nan.f32", "voxel 21 (x 1, y 1, z 1) is NaN",
-                "NaN with range");
-    f[21] = INFINITY;
+    for (int ranged = 0; ranged < 2; ranged++) {
+        uint16_t got[64];
+        fo.have_range = ranged;
+        fo.range[0] = 0;
+        fo.range[1] = 63;
+        struct vol *nv = vol_open(&fo);
+        assert_non_null(nv);
+        const struct vol_info *ni = vol_info(nv);
+        assert_int_equal(ni->nodata, 1);
+        assert_true(fabs(ni->map_lo - (0 - 63.0 / 65534)) < 1e-12 && ni->map_hi == 63);
+        assert_int_equal(vol_read_slices(nv, 4, got), 0);
+        assert_int_equal(got[21], 0);
+        assert_int_equal(got[22], 65535);
+        assert_int_equal(got[23], 1);
+        assert_int_equal(got[0], 1);
+        assert_int_equal(got[63], 65535);
+        for (int i = 0; i < 64; i++)
+            if (i < 21 || i > 23)
+                assert_int_equal(got[i], 1 + (int)lround(i / 63.0 * 65534));
+        assert_int_equal(ni->nan_count, 1);
+        assert_int_equal(ni->inf_count, 2);
+        vol_close(nv);
+    }
+    /* Without NaN, +-Inf alone: the plain mapping, ends 0 and 65535. */
+    f[21] = 21;
     write_file(p, f, sizeof f, NULL, 0);
     fo.have_range = 0;
-    expect_fail(&fo, AT_OPEN, "nan.f32", "voxel 21 (x 1, y 1, z 1) is infinite",
-                "inf");
+    {
+        uint16_t got[64];
+        struct vol *nv = vol_open(&fo);
+        assert_non_null(nv);
+        assert_int_equal(vol_info(nv)->nodata, 0);
+        assert_int_equal(vol_read_slices(nv, 4, got), 0);
+        assert_int_equal(got[22], 65535);
+        assert_int_equal(got[23], 0);
+        assert_int_equal(got[21], (int)lround(21 / 63.0 * 65535));
+        assert_int_equal(vol_info(nv)->inf_count, 2);
+        vol_close(nv);
+    }
+    /* Nothing finite at all: one line, at open. */
+    for (int i = 0; i < 64; i++)
+        f[i] = i % 2 ? NAN : INFINITY;
+    write_file(p, f, sizeof f, NULL, 0);
+    expect_fail(&fo, AT_OPEN, "nan.f32", "no finite voxel: all 64 voxels are NaN or "
+                "infinite", "all NaN/Inf");
 
     /* Bad options. */
     fo.have_range = 1;

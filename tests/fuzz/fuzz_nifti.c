@@ -1,4 +1,4 @@
-/* fuzz_nifti - libFuzzer harness for the NIfTI-1 header reader
+/* fuzz_nifti - libFuzzer harness for the NIfTI-1 and NIfTI-2 header reader
  * (preprocess/nifti.c) through vol_open: the input is written as in.nii
  * (plain or gzip: the reader goes by the bytes, not the name), and a volume
  * that opens is read through (fuzz_volume). */

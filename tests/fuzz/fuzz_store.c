@@ -28,7 +28,7 @@
 #define NSEG 6                  /* index, coarse, 4 shards */
 #define INDEX_HEADER 160
 #define LEVEL_ENTRY 64
-#define BRICK_ENTRY 72           /* version 2; 64 in version 1 */
+#define BRICK_ENTRY 72           /* versions 2 and 3; 64 in version 1 */
 #define SHARD_HEADER 64
 #define PAYLOAD_BASE 4096
 #define MAX_BRICKS_READ 4096

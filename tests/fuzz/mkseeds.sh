@@ -32,6 +32,11 @@ cat "$T/raw16.gz" >> "$S/nrrd/u16_gzip"
 "$G" nifti "$S/nifti/i16_big_scl.nii" 4 1 0
 "$G" nifti "$S/nifti/f32.nii" 16 0 0
 "$G" nifti "$S/nifti/u16_gz.nii" 512 0 1
+# NIfTI-2 (tests/lib/mkct.py): f32 with a NaN and a -Inf, u16 big-endian
+/usr/bin/python3 -c "import struct; open('$T/f32x3', 'wb').write(struct.pack('<12f', 1, 2, float('nan'), 4, 5, 6, float('-inf'), 8, 9, 10, 11, 12))"
+/usr/bin/python3 tests/lib/mkct.py nifti2 "$T/f32x3" "$S/nifti/nifti2_f32_nan.nii" f32 3 2 2 1 1 2
+printf '\001\000\002\000\003\000\004\000\005\000\006\000\007\000\010\000\011\000\012\000\013\000\014\000' > "$T/u16x3"
+/usr/bin/python3 tests/lib/mkct.py nifti2 "$T/u16x3" "$S/nifti/nifti2_u16_big.nii" u16 3 2 2 0.5 1 1 big
 
 # ---- raw: dims, type, endian, spacing, range lines, then the voxels ----
 printf '2,2,2\nu8\n\n\n\n01234567' > "$S/raw/u8"

@@ -22,13 +22,20 @@ deterministic functions of the voxel position.
                                    FILL outside
   mkct.py addinf IN OUT            IN with voxel 0 set to +Inf and voxel 1 to
                                    -Inf (both outside the sphere)
-  mkct.py nifti2 IN OUT TYPE X Y Z SX SY SZ
+  mkct.py nifti2 IN OUT TYPE X Y Z SX SY SZ [big]
                                    NIfTI-2 (.nii, 540-byte header, data at 544)
-                                   of IN's voxels (TYPE u8, u16, i16, f32)
+                                   of IN's little-endian voxels (TYPE u8, u16,
+                                   i16, f32); big: the whole file big-endian
   mkct.py dicom DIR IN X Y Z SX SY SZ SLOPE INTER
                                    a CT series, one file per slice, of IN's
                                    int16 HU voxels stored as (v - INTER) / SLOPE
                                    with RescaleSlope/Intercept
+  mkct.py validmean FINE FX FY FZ COARSE CX CY CZ
+                                   COARSE (u16) is the rounded mean of the
+                                   non-zero (valid) voxels of FINE's 2x2x2 (or
+                                   smaller, at odd edges) blocks, 0 where none
+                                   are; prints the voxels checked
+  mkct.py u16at FILE INDEX...      prints the u16 voxels of FILE at INDEX...
   mkct.py export IN OUT X Y Z LO HI
                                    IN (int16 or the DICOM's HU) mapped as the
                                    store maps i16 over [LO, HI] (u16 LE)
@@ -122,16 +129,48 @@ def main(a):
                         "f32": (16, 32)}[a[3]]
         dims = [3, int(a[4]), int(a[5]), int(a[6]), 1, 1, 1, 1]
         pix = [1.0, float(a[7]), float(a[8]), float(a[9]), 1, 1, 1, 1]
+        e = ">" if len(a) > 10 and a[10] == "big" else "<"
+        if e == ">" and bitpix > 8:
+            w = bitpix // 8
+            raw = b"".join(raw[i:i + w][::-1] for i in range(0, len(raw), w))
         h = bytearray(540)
-        struct.pack_into("<i", h, 0, 540)
+        struct.pack_into(e + "i", h, 0, 540)
         h[4:12] = b"n+2\0\r\n\032\n"
-        struct.pack_into("<hh", h, 12, code, bitpix)
-        struct.pack_into("<8q", h, 16, *dims)
-        struct.pack_into("<8d", h, 104, *pix)
-        struct.pack_into("<q", h, 168, 544)           # vox_offset
-        struct.pack_into("<dd", h, 176, 1.0, 0.0)     # scl_slope, scl_inter
-        struct.pack_into("<i", h, 500, 2)             # xyzt_units: mm
+        struct.pack_into(e + "hh", h, 12, code, bitpix)
+        struct.pack_into(e + "8q", h, 16, *dims)
+        struct.pack_into(e + "8d", h, 104, *pix)
+        struct.pack_into(e + "q", h, 168, 544)           # vox_offset
+        struct.pack_into(e + "dd", h, 176, 1.0, 0.0)     # scl_slope, scl_inter
+        struct.pack_into(e + "i", h, 500, 2)             # xyzt_units: mm
         write(a[2], bytes(h) + b"\0\0\0\0" + raw)
+    elif cmd == "validmean":
+        fx, fy, fz = map(int, a[2:5])
+        cx, cy, cz = map(int, a[6:9])
+        fine = struct.unpack("<%dH" % (fx * fy * fz), open(a[1], "rb").read())
+        coarse = struct.unpack("<%dH" % (cx * cy * cz), open(a[5], "rb").read())
+        sx, sy, sz = [int(f > c) for f, c in ((fx, cx), (fy, cy), (fz, cz))]
+        bad, mixed = 0, 0
+        for k in range(cz):
+            for j in range(cy):
+                for i in range(cx):
+                    vals = []
+                    for z in ([2 * k, 2 * k + 1] if sz else [k]):
+                        for y in ([2 * j, 2 * j + 1] if sy else [j]):
+                            for x in ([2 * i, 2 * i + 1] if sx else [i]):
+                                if x < fx and y < fy and z < fz:
+                                    vals.append(fine[(z * fy + y) * fx + x])
+                    valid = [v for v in vals if v]
+                    want = (sum(valid) + len(valid) // 2) // len(valid) if valid else 0
+                    mixed += 0 < len(valid) < len(vals)
+                    if coarse[(k * cy + j) * cx + i] != want:
+                        bad += 1
+        if bad or not mixed:
+            sys.exit("validmean: %d of %d coarse voxels wrong (%d mixed blocks)"
+                     % (bad, cx * cy * cz, mixed))
+        print("%d voxels, %d of them over valid and no-data voxels" % (cx * cy * cz, mixed))
+    elif cmd == "u16at":
+        raw = open(a[1], "rb").read()
+        print(" ".join(str(struct.unpack_from("<H", raw, 2 * int(i))[0]) for i in a[2:]))
     elif cmd == "dicom":
         dicom(a[1:])
     elif cmd == "export":

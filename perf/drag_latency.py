@@ -15,7 +15,8 @@ shown, in headless Chromium (Selenium), for perf/display.sh.
       page's event stream got the first pass published after that answer,
       latency_ms when the first preview image requested after that event
       had loaded into the page's <img> and the next animation frame ran
-      (the updated preview shown).  Prints the median.
+      (the updated preview shown; the page marks its <img> with the number
+      of the request its picture answered, data-n).  Prints the median.
 
 The page's own code is not changed: a script added before it loads
 (CDP Page.addScriptToEvaluateOnNewDocument) wraps fetch and EventSource
@@ -72,8 +73,7 @@ document.addEventListener('load', function (e) {
   const b = window.__bw, t = e.target;
   if (!b.armed || !b.tEvent || b.tShown || !t || t.id !== 'preview')
     return;
-  const m = /[?&]n=(\d+)/.exec(t.src);
-  if (m && Number(m[1]) > b.seqAt)
+  if (Number(t.dataset.n) > b.seqAt)
     requestAnimationFrame(function () { if (!b.tShown) b.tShown = performance.now(); });
 }, true);
 """

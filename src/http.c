@@ -282,7 +282,7 @@ static enum MHD_Result send_preview(struct MHD_Connection *c, struct http_server
     pthread_mutex_unlock(&h->lock);
     unsigned char *png = NULL, *keep = NULL;
     size_t len = 0;
-    if (!px || image_png_rgba8_encode(px, w, hh, &png, &len) < 0) {
+    if (!px || image_png_rgba8_encode(px, w, hh, h->loopback, &png, &len) < 0) {
         free(px);
         return respond_error(c, MHD_HTTP_INTERNAL_SERVER_ERROR, "preview: %s",
                              px ? bw_errmsg() : "no memory");

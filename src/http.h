@@ -13,7 +13,9 @@
  *                        {"error":...}
  *   GET  /api/stats      the answer to {"stats":true} (200)
  *   GET  /api/preview    the last published pass as image/png; 503 before
- *                        the first
+ *                        the first (on loopback unfiltered and stored,
+ *                        about 4 bytes a pixel: encoding is the cost
+ *                        there; beyond it compressed, bytes cost more)
  *   GET  /api/events     text/event-stream: "data: {"frame":F,"pass":P}"
  *                        for every pass published after the stream opened
  *                        (a comment line every 15 s keeps it open)

@@ -208,7 +208,7 @@ static int png_row(const struct png_rows *src, int y, unsigned char *row)
 
 /* Writes the PNG stream to f.  0 or -BW_EIO naming path. */
 static int png_write_stream(const struct png_rows *src, FILE *f, const char *path,
-                            unsigned char *row)
+                            unsigned char *row, int stored)
 {
     struct png_err err = {"", f, 0};
     png_structp png;
@@ -237,7 +237,9 @@ static int png_write_stream(const struct png_rows *src, FILE *f, const char *pat
                  PNG_COLOR_TYPE_RGB_ALPHA, PNG_INTERLACE_NONE,
                  PNG_COMPRESSION_TYPE_DEFAULT, PNG_FILTER_TYPE_DEFAULT);
     /* speed over size: a wall writes many megapixels a frame */
-    png_set_compression_level(png, 1);
+    png_set_compression_level(png, stored ? 0 : 1);
+    if (stored)
+        png_set_filter(png, 0, PNG_FILTER_NONE);
     png_write_info(png, info);
     for (int y = 0; y < src->h; y++) {
         int rc = png_row(src, y, row);
@@ -270,7 +272,7 @@ static int write_png_rows(const struct png_rows *src, const char *path)
                       strerror(errno));
         goto out;
     }
-    rc = png_write_stream(src, f, path, row);
+    rc = png_write_stream(src, f, path, row, 0);
     if (rc == 0 && fflush(f) != 0)
         rc = bw_error(BW_EIO, "%s: write failed: %s", path, strerror(errno));
     /* close reports what the last buffered write could not (NFS, quotas) */
@@ -341,7 +343,7 @@ int image_write_png_stream(const char *path, int w, int h,
     return write_png_rows(&src, path);
 }
 
-int image_png_rgba8_encode(const uint8_t *px, int w, int h, unsigned char **out,
+int image_png_rgba8_encode(const uint8_t *px, int w, int h, int stored, unsigned char **out,
                            size_t *len)
 {
     *out = NULL;
@@ -357,7 +359,7 @@ int image_png_rgba8_encode(const uint8_t *px, int w, int h, unsigned char **out,
         free(row);
         return bw_error(BW_ENOMEM, "PNG in memory: no memory for a %dx%d image", w, h);
     }
-    int rc = png_write_stream(&src, f, "PNG in memory", row);
+    int rc = png_write_stream(&src, f, "PNG in memory", row, stored);
     if (fclose(f) != 0 && rc == 0)
         rc = bw_error(BW_ENOMEM, "PNG in memory: no memory for a %dx%d image", w, h);
     free(row);

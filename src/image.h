@@ -50,9 +50,11 @@ int image_write_png_stream(const char *path, int w, int h,
                            int (*row)(void *ctx, int y, uint8_t *rgba), void *ctx);
 /* Encodes an 8-bit RGBA buffer (w*h*4 bytes) as PNG in memory, like
  * image_write_png_rgba8: *out is malloc'd (the caller frees it), *len
- * bytes.  0, or -BW_EARG / -BW_ENOMEM / -BW_EIO with message and *out =
- * NULL. */
-int image_png_rgba8_encode(const uint8_t *px, int w, int h, unsigned char **out,
+ * bytes.  stored: no filter and deflate's stored blocks (about w*h*4 bytes,
+ * ten times faster to make: for a reader on the same machine), else as
+ * the files (level 1, adaptive filters).  0, or -BW_EARG / -BW_ENOMEM /
+ * -BW_EIO with message and *out = NULL. */
+int image_png_rgba8_encode(const uint8_t *px, int w, int h, int stored, unsigned char **out,
                            size_t *len);
 /* Writes im as half-float premultiplied RGBA EXR (OpenEXRCore): one
  * scanline part, ZIP compression, data window (0,0)-(w-1,h-1), no

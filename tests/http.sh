@@ -15,7 +15,9 @@
 # preview (1024x772 PNG equal to the box-filtered tiles of the last picture
 # with the bezels), the histogram (256 bins equal to those of the level
 # exported by brickwall-info), quit (the renderer exits 0, the event stream
-# ends).  The page in a browser: tests/http_browser.sh.  Every session runs
+# ends).  Then beyond loopback (0.0.0.0): the token printed at start is
+# required on every path (401 without or wrong; header or ?token= with).
+# The page in a browser: tests/http_browser.sh.  Every session runs
 # under a timeout.
 BUILD=${BUILD:-build}
 PY=${PYTHON:-/usr/bin/python3}
@@ -50,5 +52,15 @@ for run in "1 http" "3 http+control"; do
     echo "FAIL session $mode on $np rank(s) (exit $rc)"
   fi
 done
+# beyond loopback: the token made and printed at start is required
+timeout 120 "$PY" tests/lib/httpclient.py token -- $R --out "$T/o_token" --http 0.0.0.0:0 > "$T/log" 2>&1
+rc=$?
+sed "s/^/[token, 0.0.0.0] /" "$T/log"
+if [ $rc -eq 0 ] && [ "$(grep -c '^FAIL' "$T/log")" -eq 0 ]; then
+  pass=$((pass + 1))
+else
+  fail=$((fail + 1))
+  echo "FAIL session token on 0.0.0.0 (exit $rc)"
+fi
 echo "http: $pass passed, $fail failed"
 [ $fail -eq 0 ]

@@ -2,7 +2,8 @@
 # tests/http_browser.sh - the control room page in headless Chromium
 # (tests/lib/browser.py, Selenium): the preview, event stream, telemetry
 # and TF editor show up, and one drag across the preview becomes an orbit
-# (a new picture).  Needs Debian's chromium, chromium-driver and
+# (a new picture); then, beyond loopback, the page opened with ?token=
+# passes the token on and a drag steers.  Needs Debian's chromium, chromium-driver and
 # python3-selenium (make test installs them); exits 77 (skip) without them.
 BUILD=${BUILD:-build}
 PY=${PYTHON:-/usr/bin/python3}
@@ -22,6 +23,13 @@ HOME=$T timeout 180 "$PY" tests/lib/browser.py "$T/o" -- "$BUILD/brickwall-rende
 rc=$?
 cat "$T/log"
 [ -n "${BROWSER_SHOT:-}" ] && cp "$T/o/page.png" "$BROWSER_SHOT" 2>/dev/null
+# beyond loopback, the page opened with its token
+HOME=$T timeout 180 "$PY" tests/lib/browser.py --token -- "$BUILD/brickwall-render" --store "$T/s" \
+  --wall 2x2 --tf rainbow --quiet --out "$T/o2" --http 0.0.0.0:0 > "$T/log2" 2>&1
+rc2=$?
+sed 's/^/[token] /' "$T/log2"
+cat "$T/log2" >> "$T/log"
+[ $rc2 -ne 0 ] && rc=$rc2
 n_fail=$(grep -c '^FAIL' "$T/log")
 if [ $rc -eq 0 ] && [ "$n_fail" -eq 0 ]; then
   echo "http_browser: 1 passed, 0 failed"

@@ -9,9 +9,14 @@ chromium, chromium-driver, python3-selenium).
       an orbit (a new picture, the camera turned), then quits the session.
       Prints PASS/FAIL lines; exit 1 on a FAIL.  A screenshot lands in
       OUTDIR/page.png.
+  browser.py --token -- COMMAND...
+      COMMAND listens beyond loopback (--http 0.0.0.0:0): the page opened
+      with the printed token as ?token= shows the preview, the event
+      stream and the stats, and a drag steers.
 """
 import json
 import os
+import re
 import sys
 import time
 
@@ -100,11 +105,60 @@ def main(out, cmd):
     check(rc == 0, 'renderer exits 0 (%s)' % ''.join(r.err).strip()[-200:])
 
 
+def token_main(cmd):
+    """The page opened as /?token=T on a session beyond loopback: it passes
+    the token on (preview, event stream, stats, a drag's command)."""
+    r = Renderer(cmd)
+    t_end = time.time() + 30
+    tok = None
+    while time.time() < t_end and not tok:
+        m = re.search(r'http token ([0-9a-f]{32})', ''.join(r.err))
+        tok = m and m.group(1)
+        time.sleep(0.05)
+    check(bool(tok), 'the token is printed: %r' % (tok,))
+    opts = webdriver.ChromeOptions()
+    for a in ['--headless=new', '--no-sandbox', '--disable-gpu', '--disable-dev-shm-usage',
+              '--window-size=1400,900', '--no-first-run', '--disable-extensions']:
+        opts.add_argument(a)
+    opts.binary_location = '/usr/bin/chromium'
+    d = webdriver.Chrome(service=Service('/usr/bin/chromedriver'), options=opts)
+    try:
+        d.set_page_load_timeout(30)
+        d.get(r.base + '/?token=' + tok)
+        img = d.find_element(By.ID, 'preview')
+        w = wait_for('preview', lambda: d.execute_script(
+            'return arguments[0].complete && arguments[0].naturalWidth', img))
+        live = wait_for('live', lambda: d.find_element(By.ID, 'status').text.startswith('live'))
+        rows = wait_for('stats', lambda: len(d.find_elements(By.CSS_SELECTOR, '#stats tbody tr')))
+        check(w == 1024 and bool(live) and rows == 1,
+              'with ?token= the page shows the preview (%s px), the stream (%r), the stats (%s)'
+              % (w, d.find_element(By.ID, 'status').text, rows))
+        hdr = {'Authorization': 'Bearer ' + tok}
+        st, _, body = r.request('/api/stats', headers=hdr)
+        before = json.loads(body)['pictures']
+        ActionChains(d).move_to_element(img).click_and_hold().move_by_offset(120, 0) \
+            .release().perform()
+        t_end = time.time() + 60
+        after = before
+        while time.time() < t_end and after <= before:
+            time.sleep(0.2)
+            after = json.loads(r.request('/api/stats', headers=hdr)[2])['pictures']
+        check(after > before and d.find_element(By.ID, 'message').text == '',
+              'a drag with the token steers (%d -> %d pictures)' % (before, after))
+    finally:
+        d.quit()
+    st, _, _ = r.request('/api/command', '{"quit":true}', headers={'X-Brickwall-Token': tok})
+    check(st == 200 and r.wait_exit() == 0, 'quit with the token: %d' % st)
+
+
 if __name__ == '__main__':
     args = sys.argv[1:]
     k = args.index('--')
     try:
-        main(args[0], args[k + 1:])
+        if args[0] == '--token':
+            token_main(args[k + 1:])
+        else:
+            main(args[0], args[k + 1:])
     except Exception as e:   # a broken session is a failure, never a hang
         check(False, 'browser session: %s: %s' % (type(e).__name__, e))
     sys.exit(1 if httpclient.fails else 0)

@@ -8,6 +8,10 @@ tests/http.sh.  Standard library only (urllib).
       lines; exit 1 on a FAIL.  STORE is the store it renders (its levels
       are exported with INFO, a brickwall-info, to check the histogram).
       The wall must be the 2x2 preset (1040 x 784 canvas).
+  httpclient.py token -- COMMAND...
+      COMMAND listens beyond loopback (--http 0.0.0.0:0): the token it
+      prints is required on every path (401 without), accepted as a
+      header or ?token=, and quit with it ends the session.
 
 Every wait has a deadline: nothing here can hang a test run.
 """
@@ -456,6 +460,40 @@ def session(np_, store, out, info_tool, cmd):
     check(ev2.ended, 'the event stream ends with the session')
 
 
+def token_session(cmd):
+    """COMMAND listens beyond loopback (--http 0.0.0.0:0): it must print the
+    token it made; every path refuses a request without it (401) and
+    answers one with it (header or query); quit with it ends the session."""
+    r = Renderer(cmd)
+    t_end = time.time() + 30
+    tok = None
+    while time.time() < t_end and not tok:
+        m = re.search(r'http token ([0-9a-f]{32}) \(open http://HOST:(\d+)/\?token=\1\)',
+                      ''.join(r.err))
+        tok = m and m.group(1)
+        time.sleep(0.05)
+    check(bool(tok), 'beyond loopback a token is made and printed: %r' % (tok,))
+    if not tok:
+        return
+    no = [r.request(p)[0] for p in ['/', '/api/info', '/api/stats', '/api/histogram', '/nosuch']]
+    no.append(r.request('/api/command', '{"quit":true}')[0])
+    no.append(r.request('/api/info?token=' + tok[:-1] + 'x')[0])
+    no.append(r.request('/api/info', headers={'Authorization': 'Bearer ' + tok[::-1]})[0])
+    check(no == [401] * 8, 'without the token (or with a wrong one) every path answers 401: %s'
+          % no)
+    st, _, page = r.request('/?token=' + tok)
+    st2, _, _ = r.request('/api/info', headers={'Authorization': 'Bearer ' + tok})
+    st3, _, _ = r.request('/api/histogram', headers={'X-Brickwall-Token': tok})
+    check(st == 200 and b'<html' in page.lower() and st2 == 200 and st3 == 200,
+          'with the token: the page %d (?token=), /api/info %d (Bearer), /api/histogram %d '
+          '(X-Brickwall-Token)' % (st, st2, st3))
+    st, _, body = r.request('/api/command?token=' + tok, '{"quit":true}')
+    check(st == 200 and json.loads(body) == {'ok': True}, 'POST quit with the token: %d %s'
+          % (st, body[:60]))
+    rc = r.wait_exit()
+    check(rc == 0, 'renderer exits 0 after quit (%s)' % rc)
+
+
 if __name__ == '__main__':
     args = sys.argv[1:]
     k = args.index('--')
@@ -465,5 +503,11 @@ if __name__ == '__main__':
             session(int(what[1]), what[2], what[3], what[4], cmd)
         except Exception as e:   # a broken session is a failure, never a hang
             check(False, 'session: %s: %s' % (type(e).__name__, e))
+        sys.exit(1 if fails else 0)
+    if what[0] == 'token':
+        try:
+            token_session(cmd)
+        except Exception as e:   # a broken session is a failure, never a hang
+            check(False, 'token session: %s: %s' % (type(e).__name__, e))
         sys.exit(1 if fails else 0)
     sys.exit('usage: see the file header')

@@ -21,9 +21,16 @@
  *                                 work-group vectoriser gives up on the
  *                                 per-ray sample loop, and it emulates
  *                                 images in software).
- * -DBW_VOXEL=uchar|ushort and -DBW_VOXEL_MAX=255.0f|65535.0f give the stored
- * voxel type and the factor that turns a UNORM image value back into stored
- * units.
+ * -DBW_VOXEL=uchar|ushort|uchar4 and -DBW_VOXEL_MAX=255.0f|65535.0f give the
+ * stored voxel type and the factor that turns a UNORM image value back into
+ * stored units.
+ *
+ * Colour (-DBW_COLOUR=1, rgba8 stores; BW_VOXEL uchar4, images CL_RGBA
+ * UNORM_INT8): every channel is interpolated like a grey value, the sample's
+ * colour is its interpolated (r, g, b) / 255, and the scalar the TF
+ * classifies -- for its opacity only -- is scalar_w . (r, g, b, a)
+ * (luminance or one channel, shared.h).  Without BW_COLOUR the grey code is
+ * unchanged (BW_SCALAR and BW_RGB are the identity and the table's colour).
  *
  * Seams: a sample belongs to the brick whose owner box holds it, decided per
  * slab with half-open intervals.  The slab t of a face is computed as
@@ -61,6 +68,26 @@
 #endif
 #ifndef BW_PACKET
 #define BW_PACKET 0
+#endif
+#ifndef BW_COLOUR
+#define BW_COLOUR 0
+#endif
+
+/* A sample as fetched (grey: the value; colour: r, g, b, a), the scalar
+ * the TF reads from it, and the colour it is drawn with (ent: the table's
+ * entry). */
+#if BW_COLOUR
+#define BW_SAMPLE float4
+#define BW_LOAD(x) convert_float4(x)
+#define BW_IMG(x) (x)
+#define BW_SCALAR(c) dot((c), w4)
+#define BW_RGB(c, ent) ((c).xyz * (1.0f / 255.0f))
+#else
+#define BW_SAMPLE float
+#define BW_LOAD(x) ((float)(x))
+#define BW_IMG(x) ((x).x)
+#define BW_SCALAR(c) (c)
+#define BW_RGB(c, ent) ((ent).xyz)
 #endif
 #if BW_USE_IMAGES
 #undef BW_PACKET
@@ -203,40 +230,40 @@ static inline int bw_clip_exits(const bw_brick_params *p, float3 eye, float3 d,
  * truncation is floor; the cell corner is limited to cm = dims-2 so that
  * corner + 1 is in the brick, and an axis of one voxel has a zero step. */
 #if BW_USE_IMAGES
-static inline float bw_voxel(BW_BRICK_ARG brick, int x, int y, int z)
+static inline BW_SAMPLE bw_voxel(BW_BRICK_ARG brick, int x, int y, int z)
 {
-    return read_imagef(brick, bw_sampler,
-                       (float4)((float)x + 0.5f, (float)y + 0.5f,
-                                (float)z + 0.5f, 0.0f)).x;
+    return BW_IMG(read_imagef(brick, bw_sampler,
+                              (float4)((float)x + 0.5f, (float)y + 0.5f,
+                                       (float)z + 0.5f, 0.0f)));
 }
 
 /* Below the first voxel centre (u < 0 on some axis: a coarse brick's LOD
  * region, see shared.h) the texture unit would clamp; there the value is
  * extrapolated by hand from the 8 voxels of the first cell. */
-static inline float bw_value(BW_BRICK_ARG brick, float s, float3 u0,
-                             float3 du, float3 ulo, float3 um, int3 cm,
-                             int3 o)
+static inline BW_SAMPLE bw_value(BW_BRICK_ARG brick, float s, float3 u0,
+                                 float3 du, float3 ulo, float3 um, int3 cm,
+                                 int3 o)
 {
     float3 u = clamp(fma((float3)(s), du, u0), ulo, um);
     if (u.x >= 0.0f && u.y >= 0.0f && u.z >= 0.0f)
-        return read_imagef(brick, bw_sampler, (float4)(u + 0.5f, 0.0f)).x *
+        return BW_IMG(read_imagef(brick, bw_sampler, (float4)(u + 0.5f, 0.0f))) *
                BW_VOXEL_MAX;
     int3 i = min(convert_int3(fmax(u, (float3)(0.0f))), cm);
     float3 f = u - convert_float3(i);
-    float v00 = mix(bw_voxel(brick, i.x, i.y, i.z),
+    BW_SAMPLE v00 = mix(bw_voxel(brick, i.x, i.y, i.z),
                     bw_voxel(brick, i.x + o.x, i.y, i.z), f.x);
-    float v10 = mix(bw_voxel(brick, i.x, i.y + o.y, i.z),
-                    bw_voxel(brick, i.x + o.x, i.y + o.y, i.z), f.x);
-    float v01 = mix(bw_voxel(brick, i.x, i.y, i.z + o.z),
-                    bw_voxel(brick, i.x + o.x, i.y, i.z + o.z), f.x);
-    float v11 = mix(bw_voxel(brick, i.x, i.y + o.y, i.z + o.z),
+    BW_SAMPLE v10 = mix(bw_voxel(brick, i.x, i.y + o.y, i.z),
+                        bw_voxel(brick, i.x + o.x, i.y + o.y, i.z), f.x);
+    BW_SAMPLE v01 = mix(bw_voxel(brick, i.x, i.y, i.z + o.z),
+                        bw_voxel(brick, i.x + o.x, i.y, i.z + o.z), f.x);
+    BW_SAMPLE v11 = mix(bw_voxel(brick, i.x, i.y + o.y, i.z + o.z),
                     bw_voxel(brick, i.x + o.x, i.y + o.y, i.z + o.z), f.x);
     return mix(mix(v00, v10, f.y), mix(v01, v11, f.y), f.z) * BW_VOXEL_MAX;
 }
 #else
-static inline float bw_value(BW_BRICK_ARG brick, float s, float3 u0,
-                             float3 du, float3 ulo, float3 um, int3 cm,
-                             int sy, int sz, int ox, int oy, int oz)
+static inline BW_SAMPLE bw_value(BW_BRICK_ARG brick, float s, float3 u0,
+                                 float3 du, float3 ulo, float3 um, int3 cm,
+                                 int sy, int sz, int ox, int oy, int oz)
 {
     /* u >= ulo >= -0.5: truncation gives cell 0 below the first centre and
      * a negative weight, i.e. linear extrapolation (see shared.h) */
@@ -246,10 +273,10 @@ static inline float bw_value(BW_BRICK_ARG brick, float s, float3 u0,
     int ix = min((int)ux, cm.x), iy = min((int)uy, cm.y), iz = min((int)uz, cm.z);
     float fx = ux - (float)ix, fy = uy - (float)iy, fz = uz - (float)iz;
     __global const BW_VOXEL *q = brick + (ix + iy * sy + iz * sz);
-    float v00 = mix((float)q[0], (float)q[ox], fx);
-    float v10 = mix((float)q[oy], (float)q[oy + ox], fx);
-    float v01 = mix((float)q[oz], (float)q[oz + ox], fx);
-    float v11 = mix((float)q[oz + oy], (float)q[oz + oy + ox], fx);
+    BW_SAMPLE v00 = mix(BW_LOAD(q[0]), BW_LOAD(q[ox]), fx);
+    BW_SAMPLE v10 = mix(BW_LOAD(q[oy]), BW_LOAD(q[oy + ox]), fx);
+    BW_SAMPLE v01 = mix(BW_LOAD(q[oz]), BW_LOAD(q[oz + ox]), fx);
+    BW_SAMPLE v11 = mix(BW_LOAD(q[oz + oy]), BW_LOAD(q[oz + oy + ox]), fx);
     return mix(mix(v00, v10, fy), mix(v01, v11, fy), fz);
 }
 #endif
@@ -366,6 +393,9 @@ __kernel void bw_render(__global float4 *tile, BW_BRICK_ARG brick,
     float tfmax = (float)(p.tf_n - 1);
     float tflo = p.tf_lo, tfsc = p.tf_scale, ert = p.ert, dz = p.dz;
     float3 ulo = (float3)(p.u_lo[0], p.u_lo[1], p.u_lo[2]);
+#if BW_COLOUR
+    float4 w4 = (float4)(p.scalar_w[0], p.scalar_w[1], p.scalar_w[2], p.scalar_w[3]);
+#endif
 #if BW_USE_IMAGES
     int3 cm = (int3)(max(p.dims[0] - 2, 0), max(p.dims[1] - 2, 0),
                      max(p.dims[2] - 2, 0));
@@ -388,7 +418,7 @@ __kernel void bw_render(__global float4 *tile, BW_BRICK_ARG brick,
 #define BW_VALUE_S(s) bw_value(brick, (s), u0, du, ulo, um, cm, sy, sz, ox, oy, oz)
 #endif
 #define BW_VALUE(t) BW_VALUE_S((t) - p.ref_t)
-#define BW_SAMPLE(k) BW_VALUE_S((float)((k) - kref) * dz + jit)
+#define BW_SAMPLE_AT(k) BW_VALUE_S((float)((k) - kref) * dz + jit)
     /* Pre-integration's first segment (shared.h) starts at the ray's front
      * node: the previous sample (value and depth in the state), or where
      * the ray starts -- here, or where the state says (a brick before that
@@ -397,7 +427,7 @@ __kernel void bw_render(__global float4 *tile, BW_BRICK_ARG brick,
     float vf = st.z, tnode = st.w;
     if (pre && !(adjacent && as_int(st.y) >= 0)) {
         tnode = adjacent ? st.w : tin;
-        vf = adjacent ? st.z : BW_VALUE(tin);
+        vf = adjacent ? st.z : BW_SCALAR(BW_VALUE(tin));
         ratio0 = ratio * fmax(((float)k0 * dz + jit - tnode) / dz, 0.0f);
         nst = k1 > k0 ? nst : (float4)(tout, as_float(-1), vf, tnode);
     }
@@ -405,10 +435,10 @@ __kernel void bw_render(__global float4 *tile, BW_BRICK_ARG brick,
      * fetched while sample k goes through the table and the compositing, so
      * the two dependency chains overlap.  The extra fetch past the last
      * sample reads inside the brick (u is clamped) and is dropped. */
-    float v = BW_SAMPLE(k0);
+    BW_SAMPLE v = BW_SAMPLE_AT(k0);
     for (int k = k0; k < k1; k++) {
-        float vn = BW_SAMPLE(k + 1);
-        float x = clamp((v - tflo) * tfsc, 0.0f, tfmax);
+        BW_SAMPLE vn = BW_SAMPLE_AT(k + 1);
+        float x = clamp((BW_SCALAR(v) - tflo) * tfsc, 0.0f, tfmax);
         float4 ent;
         if (pre) {
             ent = bw_preint(tf, n1, clamp((vf - tflo) * tfsc, 0.0f, tfmax), x);
@@ -418,10 +448,10 @@ __kernel void bw_render(__global float4 *tile, BW_BRICK_ARG brick,
         }
         float a = bw_alpha(ent.w, k == k0 ? ratio0 : ratio);
         float w = (1.0f - acc.w) * a;
-        acc += w * (float4)(ent.xyz, 1.0f);
+        acc += w * (float4)(BW_RGB(v, ent), 1.0f);
         if (acc.w >= ert)
             break;
-        vf = v;
+        vf = BW_SCALAR(v);
         v = vn;
     }
     /* after a whole brick vf is its last sample's value (a ray that
@@ -439,7 +469,7 @@ __kernel void bw_render(__global float4 *tile, BW_BRICK_ARG brick,
          bw_exits(eye.y, d.y, p.owner_lo[1], p.owner_hi[1], p.outer, 4, tout) ||
          bw_exits(eye.z, d.z, p.owner_lo[2], p.owner_hi[2], p.outer, 16, tout) ||
          bw_clip_exits(&p, eye, d, tout))) {
-        float vb = BW_VALUE(tout);
+        float vb = BW_SCALAR(BW_VALUE(tout));
         float4 ent = bw_preint(tf, n1, clamp((vf - tflo) * tfsc, 0.0f, tfmax),
                                clamp((vb - tflo) * tfsc, 0.0f, tfmax));
         float a = bw_alpha(ent.w, ratio * fmax((tout - tnode) / dz, 0.0f));
@@ -522,6 +552,25 @@ static inline bw_vu bw_gather_word(__global const BW_VOXEL *b, bw_vi q)
 #endif
 }
 
+#if BW_COLOUR
+/* The rgba8 voxel at q of each lane as one 32-bit word (r in the low
+ * byte). */
+static inline bw_vu bw_gather_voxel(__global const BW_VOXEL *b, bw_vi q)
+{
+#if BW_X86_GATHER
+    return as_uint16(__builtin_ia32_gathersiv16si(
+        (bw_vi)(0), (const void *)(ulong)b, q, (ushort)0xffff, 4));
+#else
+    int qa[BW_LANES];
+    uint w[BW_LANES];
+    vstore16(q, 0, qa);
+    for (int l = 0; l < BW_LANES; l++)
+        w[l] = as_uint(b[qa[l]]);
+    return vload16(0, w);
+#endif
+}
+#endif
+
 /* mix() and clamp() written out: PoCL's mix() is not contracted into an
  * fma, and its clamp() carries the NaN fix-ups of fmin/fmax, which cost two
  * more instructions per call (a NaN here becomes lo). */
@@ -554,6 +603,21 @@ static inline bw_vf bw_pair(__global const BW_VOXEL *b, bw_vi q, bw_vf fx)
     bw_vf v1 = convert_float16((w >> BW_VOXEL_BITS) & BW_VOXEL_MASK);
     return bw_lerp(v0, v1, fx);
 }
+
+#if BW_COLOUR
+/* Linear interpolation along x between the voxel at q and the one at q +
+ * ox (ox 0 or 1), channel by channel into c[0..3]. */
+static inline void bw_pair4(__global const BW_VOXEL *b, bw_vi q, int ox,
+                            bw_vf fx, bw_vf c[4])
+{
+    bw_vu w0 = bw_gather_voxel(b, q), w1 = bw_gather_voxel(b, q + ox);
+    for (int ch = 0; ch < 4; ch++) {
+        bw_vf v0 = convert_float16((w0 >> (8 * ch)) & 0xffu);
+        bw_vf v1 = convert_float16((w1 >> (8 * ch)) & 0xffu);
+        c[ch] = bw_lerp(v0, v1, fx);
+    }
+}
+#endif
 
 /* The TF table entries e and e + 1 of each lane, mixed by f, as (r, g, b,
  * L) vectors. */
@@ -814,6 +878,43 @@ __kernel void bw_render(__global float4 *tile, __global const BW_VOXEL *brick,
     int oz = p.dims[2] >= 2 ? sz : 0;
     int pre = p.classify == BW_CLASSIFY_PRE, n1 = p.tf_n + 1;
 
+#if BW_COLOUR
+    int oxc = p.dims[0] >= 2 ? 1 : 0;
+    float sw0 = p.scalar_w[0], sw1 = p.scalar_w[1], sw2 = p.scalar_w[2];
+    float sw3 = p.scalar_w[3];
+    /* Colour: each channel at depth ref_t + s, trilinear (the one-pixel bw_value),
+     * into cr, cg, cb (0..255) and the scalar v = scalar_w . (r, g, b, a). */
+#define BW_CVALUE16(s, v, cr, cg, cb)                                       \
+    do {                                                                    \
+        bw_vf ux = bw_clamp(fma((s), dux, u0x), ulx, umx);                  \
+        bw_vf uy = bw_clamp(fma((s), duy, u0y), uly, umy);                  \
+        bw_vf uz = bw_clamp(fma((s), duz, u0z), ulz, umz);                  \
+        bw_vi cx0 = min(convert_int16(ux), cmx);                            \
+        bw_vi cy0 = min(convert_int16(uy), cmy);                            \
+        bw_vi cz0 = min(convert_int16(uz), cmz);                            \
+        bw_vf fx = ux - convert_float16(cx0);                               \
+        bw_vf fy = uy - convert_float16(cy0);                               \
+        bw_vf fz = uz - convert_float16(cz0);                               \
+        bw_vi q = cx0 + cy0 * sy + cz0 * sz;                                \
+        bw_vf c00[4], c10[4], c01[4], c11[4], cc[4];                        \
+        bw_pair4(brick, q, oxc, fx, c00);                                   \
+        bw_pair4(brick, q + oy, oxc, fx, c10);                              \
+        bw_pair4(brick, q + oz, oxc, fx, c01);                              \
+        bw_pair4(brick, q + oz + oy, oxc, fx, c11);                         \
+        for (int ch = 0; ch < 4; ch++)                                      \
+            cc[ch] = bw_lerp(bw_lerp(c00[ch], c10[ch], fy),                 \
+                             bw_lerp(c01[ch], c11[ch], fy), fz);            \
+        (cr) = cc[0];                                                       \
+        (cg) = cc[1];                                                       \
+        (cb) = cc[2];                                                       \
+        (v) = fma(cc[3], sw3, fma(cc[2], sw2, fma(cc[1], sw1, cc[0] * sw0))); \
+    } while (0)
+#define BW_VALUE16(s, v)                                                    \
+    do {                                                                    \
+        bw_vf dr_, dg_, db_;                                                \
+        BW_CVALUE16(s, v, dr_, dg_, db_);                                   \
+    } while (0)
+#else
     /* The brick value at depth ref_t + s of each lane (the one-pixel
      * bw_value). */
 #define BW_VALUE16(s, v)                                                    \
@@ -833,6 +934,7 @@ __kernel void bw_render(__global float4 *tile, __global const BW_VOXEL *brick,
         bw_vf v11 = bw_pair(brick, q + oz + oy, fx);                        \
         (v) = bw_lerp(bw_lerp(v00, v10, fy), bw_lerp(v01, v11, fy), fz);    \
     } while (0)
+#endif
 
     /* The per-pixel LOD state and the first sample's length (shared.h),
      * lane by lane as in the one-pixel kernel.  Pre-integration: each
@@ -907,7 +1009,12 @@ __kernel void bw_render(__global float4 *tile, __global const BW_VOXEL *brick,
             continue;
         }
         bw_vf v;
+#if BW_COLOUR
+        bw_vf sr, sg, sb;
+        BW_CVALUE16((float)(k - kref) * dz + jit, v, sr, sg, sb);
+#else
         BW_VALUE16((float)(k - kref) * dz + jit, v);
+#endif
 
         bw_vf x = bw_clamp((v - tflo) * tfsc, 0.0f, tfmax);
         bw_vf er, eg, eb, eL;
@@ -920,6 +1027,12 @@ __kernel void bw_render(__global float4 *tile, __global const BW_VOXEL *brick,
             bw_vi e = convert_int16(x);
             bw_tf_lookup(tf, e, x - convert_float16(e), &er, &eg, &eb, &eL);
         }
+#if BW_COLOUR
+        /* the colour from the data, the opacity from the table */
+        er = sr * (1.0f / 255.0f);
+        eg = sg * (1.0f / 255.0f);
+        eb = sb * (1.0f / 255.0f);
+#endif
         bw_vf a = bw_alpha16(eL, select(ratio, ratio0, k == k0));
         bw_vf w = select((bw_vf)(0.0f), (1.0f - A) * a, on);
         R += w * er;
@@ -954,6 +1067,9 @@ __kernel void bw_render(__global float4 *tile, __global const BW_VOXEL *brick,
         }
     }
 #undef BW_VALUE16
+#if BW_COLOUR
+#undef BW_CVALUE16
+#endif
 
     vstore16(R, 0, acc[0]);
     vstore16(G, 0, acc[1]);

@@ -123,6 +123,15 @@ typedef float bw_f32;
  * (first + 1) or last sample in the brick into the tile as (u, as_float(k)),
  * k = that sample's index (for 3: the index after the last, k1); nothing is
  * drawn.
+ *
+ * Colour (rgba8 bricks, kernels built with BW_COLOUR): a voxel is (r, g, b,
+ * a) in 0..255, each channel interpolated trilinearly as above; the stored
+ * value v that the TF table classifies is scalar_w . (r, g, b, a) --
+ * (0.2126, 0.7152, 0.0722, 0) for Rec. 709 luminance, or a unit vector for
+ * one channel -- and only the entry's L (opacity) is used: the sample's
+ * colour is its interpolated (r, g, b) / 255.  Grey kernels ignore
+ * scalar_w.  Pre-integration does not apply (the table integrates the TF's
+ * colour; the host refuses BW_CLASSIFY_PRE with colour).
  */
 typedef struct {
     bw_f32 eye[4], dir[4], right[4], up[4];
@@ -146,6 +155,7 @@ typedef struct {
     bw_f32 ref_cx, ref_cy, ref_t;
     bw_i32 ref_k;
     bw_i32 probe;
+    bw_f32 scalar_w[4];
 } bw_brick_params;
 
 #define BW_MAX_CLIP 6

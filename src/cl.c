@@ -48,7 +48,7 @@
  * generated into build/gen/kernel_src.c by tools/embed.sh. */
 extern const char bw_kernel_src[];
 
-_Static_assert(sizeof(bw_brick_params) == 117 * 4,
+_Static_assert(sizeof(bw_brick_params) == 121 * 4,
                "bw_brick_params must hold 4-byte scalars only, no padding");
 
 /* The buffer kernel's variant (render.cl): on CPU devices one work item
@@ -307,9 +307,9 @@ static int query_device(struct bwcl *cl, cl_bool *img_support)
 static cl_image_format image_format(const struct bwcl *cl)
 {
     cl_image_format f;
-    f.image_channel_order = CL_R;
-    f.image_channel_data_type = cl->voxel == BW_U8 ? CL_UNORM_INT8
-                                                   : CL_UNORM_INT16;
+    f.image_channel_order = cl->voxel == BW_RGBA8 ? CL_RGBA : CL_R;
+    f.image_channel_data_type = cl->voxel == BW_U16 ? CL_UNORM_INT16
+                                                    : CL_UNORM_INT8;
     return f;
 }
 
@@ -338,9 +338,10 @@ static int check_image_format(struct bwcl *cl)
             fmts[i].image_channel_data_type == want.image_channel_data_type)
             found = 1;
     if (!found)
-        rc = bw_error(BW_ECL, "OpenCL device '%s': no 3D image format CL_R/%s "
+        rc = bw_error(BW_ECL, "OpenCL device '%s': no 3D image format %s/%s "
                       "for %s voxels; use buffers", cl->name,
-                      cl->voxel == BW_U8 ? "CL_UNORM_INT8" : "CL_UNORM_INT16",
+                      cl->voxel == BW_RGBA8 ? "CL_RGBA" : "CL_R",
+                      cl->voxel == BW_U16 ? "CL_UNORM_INT16" : "CL_UNORM_INT8",
                       bw_type_name(cl->voxel));
 out:
     free(fmts);
@@ -349,15 +350,17 @@ out:
 
 static int build_program(struct bwcl *cl, const char *extra)
 {
-    char opts[384];
+    char opts[512];
     cl_int err;
     const char *src = bw_kernel_src;
     snprintf(opts, sizeof opts,
              "-cl-std=CL1.2 -cl-mad-enable -DBW_USE_IMAGES=%d -DBW_VOXEL=%s "
-             "-DBW_VOXEL_MAX=%s -DBW_PACKET=%d -DBW_PACKET_W=%d%s%s",
-             cl->images, cl->voxel == BW_U8 ? "uchar" : "ushort",
-             cl->voxel == BW_U8 ? "255.0f" : "65535.0f", cl->packet,
-             cl->step[0], extra ? " " : "", extra ? extra : "");
+             "-DBW_VOXEL_MAX=%s -DBW_PACKET=%d -DBW_PACKET_W=%d%s%s%s",
+             cl->images,
+             cl->voxel == BW_U8 ? "uchar" : cl->voxel == BW_RGBA8 ? "uchar4" : "ushort",
+             cl->voxel == BW_U16 ? "65535.0f" : "255.0f", cl->packet,
+             cl->step[0], cl->voxel == BW_RGBA8 ? " -DBW_COLOUR=1" : "",
+             extra ? " " : "", extra ? extra : "");
     cl->prog = clCreateProgramWithSource(cl->ctx, 1, &src, NULL, &err);
     if (err != CL_SUCCESS)
         return cl_fail("clCreateProgramWithSource", "render.cl", err);
@@ -433,8 +436,8 @@ struct bwcl *bwcl__create_variant(const struct bwcl_opts *o, int packet_w,
         bw_error(BW_EARG, "bwcl_create: no options");
         return NULL;
     }
-    if (o->voxel != BW_U8 && o->voxel != BW_U16) {
-        bw_error(BW_EARG, "bwcl_opts.voxel: bad value '%s' (want u8 or u16)",
+    if (o->voxel != BW_U8 && o->voxel != BW_U16 && o->voxel != BW_RGBA8) {
+        bw_error(BW_EARG, "bwcl_opts.voxel: bad value '%s' (want u8, u16 or rgba8)",
                  bw_type_name(o->voxel));
         return NULL;
     }

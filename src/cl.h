@@ -24,7 +24,7 @@ struct bwcl_opts {
     int device;             /* index over all platforms' devices; -1: the
                                BRICKWALL_DEVICE environment variable, else 0 */
     enum bwcl_bricks bricks;/* AUTO: buffers on CPU devices, images on GPUs */
-    enum bw_type voxel;     /* BW_U8 or BW_U16 */
+    enum bw_type voxel;     /* BW_U8, BW_U16 or BW_RGBA8 (colour kernels) */
 };
 
 /* Picks the device, builds the program (printing the build log into the

@@ -94,6 +94,14 @@ struct renderer *renderer_create(struct store *s, const struct render_opts *o,
                  "2..4096)", o->preint_n);
         goto fail;
     }
+    if (o->classify == BW_CLASSIFY_PRE && store_meta(s)->type == BW_RGBA8) {
+        /* the table integrates the TF's colour along a segment; a colour
+         * store's colour comes from the data, so it does not apply */
+        bw_error(BW_EARG, "--classify pre: %s is a colour store (rgba8): its colour "
+                 "comes from the data, which pre-integration tables do not hold; "
+                 "use --classify post", store_dir(s));
+        goto fail;
+    }
     struct bwcl_opts co = {o->device, o->bricks, store_meta(s)->type};
     if (!(r->cl = bwcl_create(&co)) || !(r->dc = devcache_create(r->cl, o->device_mem)))
         goto fail;
@@ -172,8 +180,9 @@ int renderer_set_tf(struct renderer *r, const struct tf *tf)
     tf_preint_free(&r->pre);
     cull_tf_free(&r->ctf);
     r->have_tf = 0;
-    int rc = (m->nodata ? tf_table_build_nodata : tf_table_build)(tf, m->type, m->map_lo,
-                                                                  m->map_hi, &r->tab);
+    /* colour: the TF reads a scalar in 0..255, as for u8 data */
+    int rc = (m->nodata ? tf_table_build_nodata : tf_table_build)(
+        tf, m->type == BW_RGBA8 ? BW_U8 : m->type, m->map_lo, m->map_hi, &r->tab);
     if (rc == 0)
         rc = cull_tf_build(&r->tab, &r->ctf);
     if (rc == 0 && r->o.classify == BW_CLASSIFY_PRE) {
@@ -218,6 +227,7 @@ static void set_view_params(bw_brick_params *p, const struct view *v, const stru
     p->ndc_ay = (float)T;
     p->ert = (float)r->o.ert;
     p->classify = r->o.classify;
+    store_scalar_weights(store_get_scalar(r->s), p->scalar_w);
     if (r->o.classify == BW_CLASSIFY_PRE) {
         p->tf_lo = r->pre.lo;
         p->tf_scale = r->pre.scale;

@@ -56,6 +56,7 @@ struct args {
     int classify, jitter, preint_n;
     int prefetch;            /* --prefetch on|off */
     int readahead;           /* --readahead on|off */
+    enum store_scalar opacity_from;  /* colour stores: the TF's scalar */
 };
 
 static void usage(FILE *f)
@@ -106,6 +107,9 @@ static void usage(FILE *f)
         "  --classify M         post: the TF at each sample (default); pre: pre-integrated\n"
         "                       over each segment between samples (catches thin features);\n"
         "                       pre:N with an N x N table for 16-bit data (default 512)\n"
+        "  --opacity-from C     colour (rgba8) stores: the TF's opacity is read from\n"
+        "                       luminance (Rec. 709, default), r, g, b or a; the colour\n"
+        "                       always comes from the data\n"
         "  --jitter             offset each pixel's samples by a fixed fraction of a step\n"
         "                       (turns wood-grain rings into noise)\n"
         "  --ert A              early ray termination opacity (default 1 - q/2 for the\n"
@@ -142,7 +146,7 @@ static int parse_args(int argc, char **argv, struct args *a)
            O_MOSAIC, O_BEZELS, O_BG, O_STATS, O_LOGDIR, O_RESCALE, O_NOSKIP, O_QUIET,
            O_LOD, O_PROG, O_CLIPBOX, O_CLIPPLANE, O_CONTROL, O_MOTION, O_FBUDGET, O_PATH,
            O_HTTP, O_CLASSIFY, O_JITTER, O_WINDOW, O_DISPLAY,
-           O_HTTP_TOKEN, O_PREFETCH, O_READAHEAD };
+           O_HTTP_TOKEN, O_PREFETCH, O_READAHEAD, O_OPACITY_FROM };
     static const struct option opts[] = {
         {"store", 1, 0, O_STORE}, {"wall", 1, 0, O_WALL}, {"camera", 1, 0, O_CAMERA},
         {"tf", 1, 0, O_TF}, {"out", 1, 0, O_OUT}, {"frames", 1, 0, O_FRAMES}, {"max-frames", 1, 0, O_MAXF},
@@ -161,6 +165,7 @@ static int parse_args(int argc, char **argv, struct args *a)
         {"window", 1, 0, O_WINDOW},
         {"display", 0, 0, O_DISPLAY}, {"http-token", 1, 0, O_HTTP_TOKEN},
         {"prefetch", 1, 0, O_PREFETCH}, {"readahead", 1, 0, O_READAHEAD},
+        {"opacity-from", 1, 0, O_OPACITY_FROM},
         {"help", 0, 0, 'h'}, {0, 0, 0, 0}};
     memset(a, 0, sizeof *a);
     a->wall = "desktop";
@@ -304,6 +309,11 @@ static int parse_args(int argc, char **argv, struct args *a)
             if (strcmp(optarg, "on") && strcmp(optarg, "off"))
                 return bw_error(BW_EARG, "--readahead: bad value '%s' (on or off)", optarg);
             a->readahead = !strcmp(optarg, "on");
+            break;
+        case O_OPACITY_FROM:
+            if (store_scalar_parse(optarg, &a->opacity_from) < 0)
+                return bw_error(BW_EARG, "--opacity-from: bad value '%s' (luminance, r, g, b "
+                                "or a)", optarg);
             break;
         case O_CLIPBOX: {
             double b[6];
@@ -506,6 +516,8 @@ static int open_job(struct job *j)
     int rc;
     if (!(j->s = store_open(a->store)))
         return -1;
+    if ((rc = store_set_scalar(j->s, a->opacity_from)) < 0)
+        return rc;
     const struct store_meta *m = store_meta(j->s);
     for (int k = 0; k < m->nshards; k++) {
         char p[4096];

@@ -78,14 +78,14 @@
  * entry). */
 #if BW_COLOUR
 #define BW_SAMPLE float4
-#define BW_LOAD(x) convert_float4(x)
-#define BW_IMG(x) (x)
+#define BW_LOAD(q) convert_float4(q)
+#define BW_IMG(px) (px)
 #define BW_SCALAR(c) dot((c), w4)
 #define BW_RGB(c, ent) ((c).xyz * (1.0f / 255.0f))
 #else
 #define BW_SAMPLE float
-#define BW_LOAD(x) ((float)(x))
-#define BW_IMG(x) ((x).x)
+#define BW_LOAD(q) ((float)(q))
+#define BW_IMG(px) ((px).x)
 #define BW_SCALAR(c) (c)
 #define BW_RGB(c, ent) ((ent).xyz)
 #endif
@@ -534,6 +534,7 @@ BW_DEFINE_KCEIL(bw_kceil16, float16, int16)
 #define BW_X86_GATHER 0
 #endif
 
+#if !BW_COLOUR
 /* The 32-bit word at voxel q of each lane: the voxel in the low
  * BW_VOXEL_BITS, its +x neighbour above them (little endian). */
 static inline bw_vu bw_gather_word(__global const BW_VOXEL *b, bw_vi q)
@@ -551,6 +552,7 @@ static inline bw_vu bw_gather_word(__global const BW_VOXEL *b, bw_vi q)
     return vload16(0, w);
 #endif
 }
+#endif
 
 #if BW_COLOUR
 /* The rgba8 voxel at q of each lane as one 32-bit word (r in the low
@@ -595,6 +597,7 @@ static inline int bw_any(bw_vi m)
     return (c.x | c.y) < 0;
 }
 
+#if !BW_COLOUR
 /* Linear interpolation along x between the voxel at q and its neighbour. */
 static inline bw_vf bw_pair(__global const BW_VOXEL *b, bw_vi q, bw_vf fx)
 {
@@ -603,6 +606,7 @@ static inline bw_vf bw_pair(__global const BW_VOXEL *b, bw_vi q, bw_vf fx)
     bw_vf v1 = convert_float16((w >> BW_VOXEL_BITS) & BW_VOXEL_MASK);
     return bw_lerp(v0, v1, fx);
 }
+#endif
 
 #if BW_COLOUR
 /* Linear interpolation along x between the voxel at q and the one at q +

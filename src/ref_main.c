@@ -39,6 +39,8 @@ struct args {
     double window[2];       /* --window CENTER,WIDTH, input units */
     double step_fraction;
     int threads;          /* 0: one per CPU */
+    enum store_scalar opacity_from; /* colour stores: the TF's scalar */
+    int have_opacity_from;
 };
 
 static void usage(FILE *f)
@@ -64,6 +66,8 @@ static void usage(FILE *f)
         "                         spacing of the finest level; a number or A/B\n"
         "                         (default 1/16); the error falls as step^2\n"
         "  --threads N            threads (default 0: one per CPU)\n"
+        "  --opacity-from C       colour (rgba8) stores: the TF's opacity from luminance\n"
+        "                         (Rec. 709, default), r, g, b or a; colour from the data\n"
         "  --png                  also write 16-bit PNG tiles composited over black\n"
         "  -h, --help             this text\n");
 }
@@ -100,7 +104,7 @@ static int parse_fraction(const char *s, double *out)
 static int parse_args(int argc, char **argv, struct args *a)
 {
     enum { O_STORE = 256, O_LEVEL, O_SYN, O_WALL, O_CAMERA, O_TF, O_OUT, O_FRAMES,
-           O_RESCALE, O_STEP, O_THREADS, O_PNG, O_WINDOW };
+           O_RESCALE, O_STEP, O_THREADS, O_PNG, O_WINDOW, O_OPACITY_FROM };
     static const struct option opts[] = {
         {"store", required_argument, 0, O_STORE}, {"level", required_argument, 0, O_LEVEL},
         {"synthetic", required_argument, 0, O_SYN}, {"wall", required_argument, 0, O_WALL},
@@ -110,6 +114,7 @@ static int parse_args(int argc, char **argv, struct args *a)
         {"window", required_argument, 0, O_WINDOW},
         {"step-fraction", required_argument, 0, O_STEP},
         {"threads", required_argument, 0, O_THREADS}, {"png", no_argument, 0, O_PNG},
+        {"opacity-from", required_argument, 0, O_OPACITY_FROM},
         {"help", no_argument, 0, 'h'}, {0, 0, 0, 0}};
     int c;
 
@@ -151,6 +156,12 @@ static int parse_args(int argc, char **argv, struct args *a)
                 return bw_error(BW_EARG, "--threads: bad value '%s' (0..256)", optarg);
             break;
         case O_PNG: a->png = 1; break;
+        case O_OPACITY_FROM:
+            if (store_scalar_parse(optarg, &a->opacity_from) < 0)
+                return bw_error(BW_EARG, "--opacity-from: bad value '%s' (luminance, r, g, "
+                                "b or a)", optarg);
+            a->have_opacity_from = 1;
+            break;
         case 'h': usage(stdout); exit(0);
         default:
             return bw_error(BW_EARG, "unknown or incomplete option '%s' (see --help)",
@@ -163,6 +174,8 @@ static int parse_args(int argc, char **argv, struct args *a)
         return bw_error(BW_EARG, "give exactly one of --store or --synthetic (see --help)");
     if (a->synthetic && a->level >= 0)
         return bw_error(BW_EARG, "--level applies to --store only");
+    if (a->synthetic && a->have_opacity_from)
+        return bw_error(BW_EARG, "--opacity-from applies to --store only");
     if (!a->wall || !a->camera || !a->tf || !a->out)
         return bw_error(BW_EARG, "--wall, --camera, --tf and --out are required (see --help)");
     return 0;
@@ -174,8 +187,11 @@ static int open_source(const struct args *a, struct store **st, struct refsrc **
 {
     if (a->store) {
         const struct oct_layout *lay;
+        int rc;
         if (!(*st = store_open(a->store)))
             return -BW_EIO;
+        if ((rc = store_set_scalar(*st, a->opacity_from)) < 0)
+            return rc;
         lay = store_layout(*st);
         if (a->level >= lay->nlevels)
             return bw_error(BW_EARG, "%s: --level %d does not exist (levels 0..%d)",

@@ -2,7 +2,8 @@
  * refrender.c - the float64 reference integrator and its volume sources; see
  * refrender.h for the sampling and integration rules.
  *
- * A grid source holds one level as float in stored units (x fastest), plus
+ * A grid source holds one level as float in stored units (x fastest; a
+ * colour level, rgba8, as 4 floats a voxel, r g b a), plus
  * the affine map to input units written the way store_to_input writes it
  * (lo + v / div * range), so a store level and store_to_input agree to the
  * last bit.  A function source calls f(ctx, p); a synthetic one is a function
@@ -38,6 +39,8 @@ struct refsrc {
     int64_t dims[3];
     double voxel[3];
     float *v;
+    int nch;                  /* floats a voxel: 1, or 4 for colour */
+    double w[4];              /* colour: the TF's scalar = w . (r, g, b, a) */
     double map_lo, map_div, map_range;
     int nodata;               /* stored 0 is no data (store.h) */
     /* function */
@@ -54,6 +57,7 @@ static struct refsrc *src_alloc(enum src_kind kind)
         return NULL;
     }
     s->kind = kind;
+    s->nch = 1;
     s->map_lo = 0.0;
     s->map_div = 1.0;
     s->map_range = 1.0;
@@ -69,7 +73,7 @@ static int grid_alloc(struct refsrc *s)
             return bw_error(BW_ERANGE, "refrender: grid %lld x %lld x %lld "
                             "is empty or too large", (long long)s->dims[0],
                             (long long)s->dims[1], (long long)s->dims[2]);
-    if (bw_mul_size(n, sizeof *s->v, &bytes) < 0 || !(s->v = malloc(bytes)))
+    if (bw_mul_size(n, sizeof *s->v * (size_t)s->nch, &bytes) < 0 || !(s->v = malloc(bytes)))
         return bw_error(BW_ENOMEM, "refrender: cannot allocate %lld x %lld x "
                         "%lld voxels as float", (long long)s->dims[0],
                         (long long)s->dims[1], (long long)s->dims[2]);
@@ -97,6 +101,13 @@ static void place_brick(struct refsrc *s, const struct oct_layout *lay,
     for (int64_t z = 0; z < n[2]; z++)
         for (int64_t y = 0; y < n[1]; y++) {
             float *row = s->v + ((v0[2] + z) * s->dims[1] + v0[1] + y) * s->dims[0] + v0[0];
+            if (vsize == 4) {   /* rgba8: four channels a voxel */
+                row = s->v + 4 * (((v0[2] + z) * s->dims[1] + v0[1] + y) * s->dims[0] + v0[0]);
+                for (int64_t x = 0; x < 4 * n[0]; x++)
+                    row[x] = (float)buf[4 * k + (size_t)x];
+                k += (size_t)n[0];
+                continue;
+            }
             for (int64_t x = 0; x < n[0]; x++, k++) {
                 unsigned val = vsize == 1 ? buf[k]
                                : (unsigned)buf[2 * k] | (unsigned)buf[2 * k + 1] << 8;
@@ -121,21 +132,28 @@ struct refsrc *refsrc_from_store(struct store *st, int level)
                  store_dir(st), level, lay->nlevels - 1);
         return NULL;
     }
-    if (m->type != BW_U8 && m->type != BW_U16) {
-        bw_error(BW_EFORMAT, "%s: stored type %s is not u8 or u16",
+    if (m->type != BW_U8 && m->type != BW_U16 && m->type != BW_RGBA8) {
+        bw_error(BW_EFORMAT, "%s: stored type %s is not u8, u16 or rgba8",
                  store_dir(st), bw_type_name(m->type));
         return NULL;
     }
     lv = &lay->level[level];
     if (!(s = src_alloc(SRC_GRID)))
         return NULL;
+    if (m->type == BW_RGBA8) {
+        float w[4];
+        s->nch = 4;
+        store_scalar_weights(store_get_scalar(st), w);
+        for (int c = 0; c < 4; c++)
+            s->w[c] = (double)w[c];
+    }
     for (int a = 0; a < 3; a++)
         s->dims[a] = lv->dims[a];
     oct_level_voxel_size(lay, level, s->voxel);
     oct_volume_box(lay, lo, s->box_hi);
     s->s0 = fmin(lay->spacing[0], fmin(lay->spacing[1], lay->spacing[2]));
     s->map_lo = m->map_lo;
-    s->map_div = m->type == BW_U8 ? 255.0 : 65535.0;
+    s->map_div = m->type == BW_U16 ? 65535.0 : 255.0;
     s->map_range = m->map_hi - m->map_lo;
     s->nodata = m->nodata;
     if ((rc = grid_alloc(s)) < 0)
@@ -260,9 +278,9 @@ void refsrc_box(const struct refsrc *src, double lo[3], double hi[3])
 
 double refsrc_s0(const struct refsrc *src) { return src->s0; }
 
-/* Trilinear between voxel centres, clamped to the edge voxels, in stored
- * units. */
-static double grid_stored(const struct refsrc *s, const double p[3])
+/* Trilinear between voxel centres, clamped to the edge voxels, of each of
+ * the s->nch channels into out[] (stored units). */
+static void grid_channels(const struct refsrc *s, const double p[3], double *out)
 {
     int64_t i0[3], step[3];
     double f[3], c[2][2][2];
@@ -282,33 +300,54 @@ static double grid_stored(const struct refsrc *s, const double p[3])
         f[a] = u - (double)i0[a];
         step[a] = 1;
     }
-    const int64_t sx = step[0], sy = step[1] * s->dims[0],
-                  sz = step[2] * s->dims[0] * s->dims[1];
-    const float *b = s->v + (i0[2] * s->dims[1] + i0[1]) * s->dims[0] + i0[0];
-    for (int z = 0; z < 2; z++)
-        for (int y = 0; y < 2; y++)
-            for (int x = 0; x < 2; x++)
-                c[z][y][x] = b[z * sz + y * sy + x * sx];
-    /* (1-f)*a + f*b is exact at f = 0 and f = 1. */
-    double g0 = 1 - f[0], g1 = 1 - f[1], g2 = 1 - f[2];
-    double y00 = g0 * c[0][0][0] + f[0] * c[0][0][1];
-    double y01 = g0 * c[0][1][0] + f[0] * c[0][1][1];
-    double y10 = g0 * c[1][0][0] + f[0] * c[1][0][1];
-    double y11 = g0 * c[1][1][0] + f[0] * c[1][1][1];
-    double z0 = g1 * y00 + f[1] * y01;
-    double z1 = g1 * y10 + f[1] * y11;
-    return g2 * z0 + f[2] * z1;
+    const int nc = s->nch;
+    const int64_t sx = step[0] * nc, sy = step[1] * s->dims[0] * nc,
+                  sz = step[2] * s->dims[0] * s->dims[1] * nc;
+    for (int ch = 0; ch < nc; ch++) {
+        const float *b = s->v + ((i0[2] * s->dims[1] + i0[1]) * s->dims[0] + i0[0]) * nc + ch;
+        for (int z = 0; z < 2; z++)
+            for (int y = 0; y < 2; y++)
+                for (int x = 0; x < 2; x++)
+                    c[z][y][x] = b[z * sz + y * sy + x * sx];
+        /* (1-f)*a + f*b is exact at f = 0 and f = 1. */
+        double g0 = 1 - f[0], g1 = 1 - f[1], g2 = 1 - f[2];
+        double y00 = g0 * c[0][0][0] + f[0] * c[0][0][1];
+        double y01 = g0 * c[0][1][0] + f[0] * c[0][1][1];
+        double y10 = g0 * c[1][0][0] + f[0] * c[1][0][1];
+        double y11 = g0 * c[1][1][0] + f[0] * c[1][1][1];
+        double z0 = g1 * y00 + f[1] * y01;
+        double z1 = g1 * y10 + f[1] * y11;
+        out[ch] = g2 * z0 + f[2] * z1;
+    }
 }
 
-static double grid_sample(const struct refsrc *s, const double p[3])
+/* Channel 0 in stored units (grey: the value). */
+static double grid_stored(const struct refsrc *s, const double p[3])
 {
-    return s->map_lo + grid_stored(s, p) / s->map_div * s->map_range;
+    double c[4];
+    grid_channels(s, p, c);
+    return c[0];
+}
+
+/* The value in input units (colour: the scalar w . rgba, 0..255); a colour
+ * grid also gives its (r, g, b) in [0, 1] in rgb (NULL: not wanted). */
+static double grid_sample(const struct refsrc *s, const double p[3], double *rgb)
+{
+    double c[4];
+    grid_channels(s, p, c);
+    if (s->nch == 1)
+        return s->map_lo + c[0] / s->map_div * s->map_range;
+    if (rgb)
+        for (int k = 0; k < 3; k++)
+            rgb[k] = c[k] / 255.0;
+    double v = s->w[0] * c[0] + s->w[1] * c[1] + s->w[2] * c[2] + s->w[3] * c[3];
+    return s->map_lo + v / s->map_div * s->map_range;
 }
 
 double refsrc_sample(const struct refsrc *src, const double p[3])
 {
     if (src->kind == SRC_GRID)
-        return grid_sample(src, p);
+        return grid_sample(src, p, NULL);
     return src->fn(src->ctx, p);
 }
 
@@ -353,7 +392,7 @@ static void composite(const struct refsrc *src, const struct tf *tf,
                       const double e[3], const double d[3], double t, double r,
                       double acc[4])
 {
-    double p[3], c[4];
+    double p[3], c[4], rgb[3];
     for (int k = 0; k < 3; k++)
         p[k] = e[k] + t * d[k];
     if (src->nodata) {
@@ -367,6 +406,12 @@ static void composite(const struct refsrc *src, const struct tf *tf,
         } else {
             tf_eval(tf, src->map_lo + v / src->map_div * src->map_range, c);
         }
+    } else if (src->kind == SRC_GRID && src->nch == 4) {
+        /* colour from the data, opacity from the TF over the scalar */
+        tf_eval(tf, grid_sample(src, p, rgb), c);
+        c[0] = rgb[0];
+        c[1] = rgb[1];
+        c[2] = rgb[2];
     } else {
         tf_eval(tf, refsrc_sample(src, p), c);
     }

@@ -11,7 +11,10 @@
  *     trilinear interpolation in double between centres, clamped to the edge
  *     voxels (so within half a voxel of a face the value is the edge's);
  *     store values are interpolated in stored units and then mapped with the
- *     store's mapping, exactly as store_to_input does;
+ *     store's mapping, exactly as store_to_input does; a colour (rgba8)
+ *     level interpolates each channel so, its value is the scalar that
+ *     store_set_scalar() chose at load time (w . (r, g, b, a)), and it is
+ *     drawn with its own interpolated (r, g, b) / 255 and the TF's opacity;
  *   - a function f(ctx, p) of the world point, e.g. a synthetic volume,
  *     which is evaluated by synth_eval at the normalized point p / hi.
  *

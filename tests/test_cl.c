@@ -23,6 +23,7 @@
 #include "devcache.h"
 #include "octree.h"
 #include "shared.h"
+#include "store.h"
 #include "tf.h"
 
 /* ------------------------------------------------------------------ */
@@ -79,7 +80,12 @@ static void vol_make(struct vol *v, int64_t nx, int64_t ny, int64_t nz,
             for (int64_t x = 0; x < nx; x++) {
                 size_t i = (size_t)((z * ny + y) * nx + x);
                 double f = field(x, y, z);
-                if (type == BW_U8)
+                if (type == BW_RGBA8) {
+                    /* four channels of unlike structure (shifted fields) */
+                    for (int c = 0; c < 4; c++)
+                        ((uint8_t *)v->data)[4 * i + (size_t)c] = (uint8_t)lround(
+                            field(x + 3 * c, y + (c == 2 ? 5 : c), z + c) * 255.0 / 65535.0);
+                } else if (type == BW_U8)
                     ((uint8_t *)v->data)[i] = (uint8_t)lround(f * 255.0 / 65535.0);
                 else
                     ((uint16_t *)v->data)[i] = (uint16_t)lround(f);
@@ -352,11 +358,16 @@ static const struct hbrick **order_bricks(const struct bset *s,
 /* ------------------------------------------------------------------ */
 /* Host implementation of the kernel's per-pixel algorithm, in float   */
 
+/* Voxel (x, y, z) of b; rgba8: channel ch_sel of it. */
+static int ch_sel;
+
 static float ref_voxel(const struct hbrick *b, enum bw_type ty, int x, int y,
                        int z)
 {
     size_t i = ((size_t)z * (size_t)b->dims[1] + (size_t)y) *
                (size_t)b->dims[0] + (size_t)x;
+    if (ty == BW_RGBA8)
+        return (float)((const uint8_t *)b->payload)[4 * i + (size_t)ch_sel];
     return ty == BW_U8 ? (float)((const uint8_t *)b->payload)[i]
                        : (float)((const uint16_t *)b->payload)[i];
 }
@@ -435,7 +446,19 @@ static void ref_draw(float *tile, const struct hbrick *b, enum bw_type ty,
                     float hi = (float)(p->dims[a] - 1);
                     u[a] = u[a] < 0.0f ? 0.0f : u[a] > hi ? hi : u[a];
                 }
-                float v = ref_trilinear(b, ty, u);
+                float v, rgb[3] = {0, 0, 0};
+                if (ty == BW_RGBA8) {
+                    /* colour from the data, the TF's opacity from w . rgba */
+                    v = 0.0f;
+                    for (ch_sel = 0; ch_sel < 4; ch_sel++) {
+                        float cv = ref_trilinear(b, ty, u);
+                        v += p->scalar_w[ch_sel] * cv;
+                        if (ch_sel < 3)
+                            rgb[ch_sel] = cv / 255.0f;
+                    }
+                } else {
+                    v = ref_trilinear(b, ty, u);
+                }
                 float x = (v - p->tf_lo) * p->tf_scale;
                 float xmax = (float)(t->n - 1);
                 x = x < 0.0f ? 0.0f : x > xmax ? xmax : x;
@@ -447,7 +470,7 @@ static void ref_draw(float *tile, const struct hbrick *b, enum bw_type ty,
                 float al = bw_corrected_alpha(ent[3], ratio);
                 float w = (1.0f - acc[3]) * al;
                 for (int c = 0; c < 3; c++)
-                    acc[c] += w * ent[c];
+                    acc[c] += w * (ty == BW_RGBA8 ? rgb[c] : ent[c]);
                 acc[3] += w;
                 if (acc[3] >= p->ert)
                     break;
@@ -841,6 +864,70 @@ static void test_packet_kernel(void **state)
     assert_non_null(strstr(bw_errmsg(), "packet width 3"));
     assert_null(bwcl__create_variant(&o, 32, NULL));
     assert_null(bwcl__create_variant(&o, -2, NULL));
+}
+
+/* rgba8 bricks, every kernel form against the host: the packet kernel
+ * (gathers and lane by lane, two packet shapes), the one-pixel buffer
+ * kernel and the CL_RGBA image kernel, with the TF's opacity read from
+ * luminance and from each channel in turn; the colour must be the data's
+ * (the table's colour is a ramp the data's is not). */
+static void test_colour_kernels(void **state)
+{
+    (void)state;
+    NEED_CL();
+    static const struct { int packet_w; const char *opts; int images; } var[] = {
+        {4, NULL, 0}, {4, "-DBW_NO_X86_GATHER", 0}, {8, NULL, 0}, {0, NULL, 0},
+        {0, NULL, 1},
+    };
+    enum { NSC = STORE_A + 1 };
+    struct vol v;
+    struct bset s;
+    struct cam c;
+    bw_brick_params base[NSC];
+    vol_make(&v, 20, 17, 13, 1.0, 1.25, 0.8, BW_RGBA8);
+    set_make(&s, &v, 5);
+    cam_oblique(&c, &v, TW, TH);
+    struct tf_table t = tf_ramp(BW_U8);
+    float *g = tile_alloc(TW, TH), *h[NSC];
+    for (int sc = 0; sc < NSC; sc++) {
+        params_base(&base[sc], &c, &t, LOOK, 0, 0, TW, TH);
+        store_scalar_weights((enum store_scalar)sc, base[sc].scalar_w);
+        h[sc] = tile_alloc(TW, TH);
+        host_draw(&s, &c, &t, &base[sc], h[sc]);
+        assert_true(frac_alpha_above(h[sc], (size_t)TW * TH, 0.05f) > 0.3);
+        if (sc > 0)   /* another scalar, another picture */
+            assert_true(max_diff(h[0], h[sc], (size_t)TW * TH * 4) > 0.05);
+    }
+    for (size_t k = 0; k < sizeof var / sizeof var[0]; k++) {
+        struct bwcl *cl;
+        if (var[k].images) {
+            if (!G.img_ok)
+                continue;
+            struct bwcl_opts o = {0, BWCL_IMAGE, BW_RGBA8};
+            cl = bwcl_create(&o);
+            if (!cl)
+                fail_msg("bwcl_create (rgba8 images): %s", bw_errmsg());
+            assert_true(bwcl_uses_images(cl));
+        } else {
+            cl = variant_ctx(BW_RGBA8, var[k].packet_w, var[k].opts);
+        }
+        for (int sc = 0; sc < NSC; sc++) {
+            gpu_draw_split(cl, &s, &c, &t, &base[sc], 3, g);
+            double d = max_diff(g, h[sc], (size_t)TW * TH * 4);
+            print_message("rgba8 %s, %s kernel%s: max |diff| vs host %.3g\n",
+                          store_scalar_name((enum store_scalar)sc),
+                          var[k].images ? "image" : var[k].packet_w ? "packet" : "one-pixel",
+                          var[k].opts ? " (no gathers)" : "", d);
+            assert_true(d <= (var[k].images ? 2e-3 : 1e-4));
+        }
+        bwcl_destroy(cl);
+    }
+    free(g);
+    for (int sc = 0; sc < NSC; sc++)
+        free(h[sc]);
+    free(t.rgbl);
+    set_free(&s);
+    free(v.data);
 }
 
 /* Volumes one voxel thick along an axis (and a single column): there the
@@ -2137,6 +2224,7 @@ int main(void)
         cmocka_unit_test(test_tiles_and_rects),
         cmocka_unit_test(test_image_equals_buffer),
         cmocka_unit_test(test_packet_kernel),
+        cmocka_unit_test(test_colour_kernels),
         cmocka_unit_test(test_thin_volumes),
         cmocka_unit_test(test_ert),
         cmocka_unit_test(test_alpha_accuracy),

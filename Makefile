@@ -184,7 +184,7 @@ FUZZ_LIBS    := -lcjson -ltiff -lz -lm -lpthread
 FUZZ_BINS    := $(FUZZ_ALL:%=$(FUZZ_DIR)/fuzz_%)
 FO           := $(FUZZ_DIR)/obj
 FUZZ_COMMON  := $(FO)/tests/fuzz/fuzz_common.o $(FO)/src/bw.o
-FUZZ_VOL_OBJ := $(patsubst %,$(FO)/preprocess/%.o,volume nrrd nifti tiff synthetic) \
+FUZZ_VOL_OBJ := $(patsubst %,$(FO)/preprocess/%.o,volume nrrd nifti tiff dicom synthetic) \
                 $(FO)/src/args.o $(FO)/tests/fuzz/fuzz_volume.o $(FUZZ_COMMON)
 FUZZ_JSON_OBJ := $(FO)/src/json.o $(FUZZ_COMMON)
 $(FUZZ_DIR)/fuzz_nrrd $(FUZZ_DIR)/fuzz_nifti $(FUZZ_DIR)/fuzz_raw $(FUZZ_DIR)/fuzz_tiff: $(FUZZ_VOL_OBJ)

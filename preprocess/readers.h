@@ -72,6 +72,19 @@ void vol__tiff_close(struct vol__tiff *t);
 /* The folder order: digit runs compare as numbers (z2 < z10); <0, 0, >0. */
 int vol__tiff_natural_cmp(const char *a, const char *b);
 
+/* DICOM (dicom.c), through dcm2niix.  vol__dicom_sniff: 1 when path is a
+ * folder holding a DICOM file (preamble "DICM" at byte 128).
+ * vol__dicom_convert makes a private temporary directory (its path in
+ * tmpdir, "" if none was made) and runs dcm2niix on the folder into it;
+ * *nii is then the one uncompressed NIfTI it wrote.  0, or -BW_E* with one
+ * message naming the folder: dcm2niix missing (what to install), failing
+ * (its last line), or making no volume or several.  Whatever it returns,
+ * vol__dicom_cleanup(tmpdir) removes the directory and what is in it. */
+int vol__dicom_sniff(const char *path);
+int vol__dicom_convert(const char *folder, char *tmpdir, size_t tmpdir_n, char *nii,
+                       size_t nii_n);
+void vol__dicom_cleanup(const char *tmpdir);
+
 /* The size of the regular file at path in *size.  0, or -BW_EIO with a
  * message ("cannot open: ...", "not a regular file"). */
 int vol__file_size(const char *path, int64_t *size);

@@ -2,8 +2,9 @@
  * volume.c - vol_open dispatch, raw input, the data streams every format
  * shares, value conversion and slice delivery.
  *
- * A format reader (nrrd.c, nifti.c, tiff.c, raw_describe here) fills a struct
- * vol_src; this file opens the voxels it points at as a stream -- a FILE at an
+ * A format reader (nrrd.c, nifti.c, tiff.c, raw_describe here; a DICOM
+ * folder is converted by dcm2niix, dicom.c, and read as its NIfTI) fills a
+ * struct vol_src; this file opens the voxels it points at as a stream -- a FILE at an
  * offset, a gzip stream (zlib) at an offset with `skip` decompressed bytes to
  * drop, or tiff.c's pages decoded one by one -- and converts them chunk by
  * chunk into the stored type:
@@ -57,6 +58,8 @@ struct vol {
     FILE *f;                   /* plain data, positioned at the voxels */
     gzFile gz;                 /* gzip data, positioned at the voxels */
     struct vol__tiff *tiff;    /* TIFF pages (tiff.c), open until vol_close */
+    char dicom_tmp[VOL_PATH_MAX]; /* DICOM: dcm2niix's temporary directory,
+                                  removed by vol_close */
     int64_t total;             /* bytes of voxel data */
     int64_t pos;               /* bytes of voxel data consumed */
     int swap;                  /* multi-byte voxels need byte swapping */
@@ -102,7 +105,7 @@ int vol__file_size(const char *path, int64_t *size)
 
 static int raw_describe(const struct vol_opts *o, struct vol_src *d)
 {
-    int64_t n = 1, size;
+    int64_t n = 1, size = 0;
     size_t tsize = bw_type_size(o->type);
     int rc;
 
@@ -154,7 +157,7 @@ overflow:
 
 /* ---- format detection ---- */
 
-enum fmt { FMT_RAW, FMT_NRRD, FMT_NIFTI, FMT_TIFF };
+enum fmt { FMT_RAW, FMT_NRRD, FMT_NIFTI, FMT_TIFF, FMT_DICOM };
 
 static int ends_with(const char *s, const char *suffix)
 {
@@ -172,8 +175,11 @@ static enum fmt detect(const struct vol_opts *o)
     FILE *f;
     gzFile gz;
     size_t n;
-    int r = vol__tiff_sniff(path);
+    int r;
 
+    if (vol__dicom_sniff(path))
+        return FMT_DICOM;
+    r = vol__tiff_sniff(path);
     if (r == 1 || (r == 2 && o->type == 0 && o->dims[0] == 0 && o->dims[1] == 0 &&
                    o->dims[2] == 0))
         return FMT_TIFF;
@@ -656,6 +662,18 @@ static int open_file(struct vol *v, const struct vol_opts *o)
     case FMT_TIFF:
         rc = vol__tiff_open(o->path, d, &v->tiff);
         break;
+    case FMT_DICOM: {
+        char nii[VOL_PATH_MAX];
+        rc = vol__dicom_convert(o->path, v->dicom_tmp, sizeof v->dicom_tmp, nii,
+                                sizeof nii);
+        if (rc == 0 && (rc = vol__nifti_describe(nii, d)) < 0) {
+            char why[1024];
+            snprintf(why, sizeof why, "%s", bw_errmsg());
+            rc = bw_error(-rc, "%s: dcm2niix's NIfTI: %s", o->path, why);
+        }
+        d->format = "dicom";
+        break;
+    }
     default:
         rc = raw_describe(o, d);
         break;
@@ -871,6 +889,7 @@ void vol_close(struct vol *v)
         return;
     stream_close(v);
     vol__tiff_close(v->tiff);
+    vol__dicom_cleanup(v->dicom_tmp);
     free(v->synth_table);
     free(v->lut);
     free(v->outside);

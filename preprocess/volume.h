@@ -1,7 +1,9 @@
 /*
  * volume.h - streaming readers for input volumes: raw, NRRD (.nrrd/.nhdr,
  * raw and gzip encodings), NIfTI-1 and -2 (.nii/.nii.gz), grey TIFF (one multi-page
- * file or a folder of slices), and synthetic volumes.
+ * file or a folder of slices), a folder of DICOM slices (converted by
+ * dcm2niix into a temporary NIfTI, removed at vol_close), and synthetic
+ * volumes.
  *
  * A reader delivers z-slices in order, already converted to the stored type:
  * u8 stays u8, u16 stays u16; i16 and f32 are mapped linearly to u16 over the
@@ -54,7 +56,8 @@ struct vol_info {
     enum bw_type stored_type; /* BW_U8 or BW_U16 */
     /* input = map_lo + stored / stored_max * (map_hi - map_lo) */
     double map_lo, map_hi;
-    const char *format;       /* "raw", "nrrd", "nifti", "tiff", "synthetic" */
+    const char *format;       /* "raw", "nrrd", "nifti", "tiff", "dicom",
+                                 "synthetic" */
     int have_range;           /* the mapping is a declared range (--range,
                                  or the header's: NRRD min/max) */
     int64_t clamped;          /* voxels read so far that lay outside the

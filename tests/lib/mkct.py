@@ -35,6 +35,8 @@ deterministic functions of the voxel position.
                                    non-zero (valid) voxels of FINE's 2x2x2 (or
                                    smaller, at odd edges) blocks, 0 where none
                                    are; prints the voxels checked
+  mkct.py flipy IN OUT X Y Z       int16 LE volume with its rows (y) reversed,
+                                   as dcm2niix writes DICOM rows
   mkct.py u16at FILE INDEX...      prints the u16 voxels of FILE at INDEX...
   mkct.py export IN OUT X Y Z LO HI
                                    IN (int16 or the DICOM's HU) mapped as the
@@ -168,6 +170,12 @@ def main(a):
             sys.exit("validmean: %d of %d coarse voxels wrong (%d mixed blocks)"
                      % (bad, cx * cy * cz, mixed))
         print("%d voxels, %d of them over valid and no-data voxels" % (cx * cy * cz, mixed))
+    elif cmd == "flipy":
+        nx, ny, nz = map(int, a[3:6])
+        v = struct.unpack("<%dh" % (nx * ny * nz), open(a[1], "rb").read())
+        out = [v[(z * ny + (ny - 1 - y)) * nx + x]
+               for z in range(nz) for y in range(ny) for x in range(nx)]
+        write(a[2], struct.pack("<%dh" % len(out), *out))
     elif cmd == "u16at":
         raw = open(a[1], "rb").read()
         print(" ".join(str(struct.unpack_from("<H", raw, 2 * int(i))[0]) for i in a[2:]))

@@ -36,7 +36,8 @@ int histo_store(struct store *s, int level, struct histo *h)
         return bw_error(BW_EARG, "%s: histogram: level %d is not replicated (levels 0..%d "
                         "are)", store_dir(s), level, m->nreplicated - 1);
     const struct oct_level *lv = &lay->level[level];
-    size_t vsize = bw_type_size(m->type), nvals = m->type == BW_U8 ? 256 : 65536;
+    size_t vsize = bw_type_size(m->type), nvals = m->type == BW_U16 ? 65536 : 256;
+    enum store_scalar sc = store_get_scalar(s);
     unsigned mn, mx;
     finest_range(s, &mn, &mx);
     uint16_t *bin = malloc(nvals * sizeof *bin);
@@ -70,7 +71,15 @@ int histo_store(struct store *s, int level, struct histo *h)
         for (int64_t z = k0; z < n[2]; z++)
             for (int64_t y = j0; y < n[1]; y++) {
                 size_t row = ((size_t)z * (size_t)n[1] + (size_t)y) * (size_t)n[0];
-                if (vsize == 1) {
+                if (vsize == 4) {
+                    /* colour: the scalar the TF reads (store_set_scalar);
+                     * luminance rounded down, as its range is */
+                    const uint8_t *p = (const uint8_t *)buf + 4 * row;
+                    for (int64_t x = i0; x < n[0]; x++)
+                        h->bins[bin[sc == STORE_LUMINANCE
+                                    ? store_luminance_e4(p + 4 * x) / 10000
+                                    : p[4 * x + (int)sc - 1]]]++;
+                } else if (vsize == 1) {
                     const uint8_t *p = (const uint8_t *)buf + row;
                     for (int64_t x = i0; x < n[0]; x++)
                         h->bins[bin[p[x]]]++;

@@ -18,6 +18,7 @@
 
 #include "renderlib.h"
 #include "cl.h"
+#include "histo.h"
 
 #include <tiffio.h>
 
@@ -200,6 +201,59 @@ static void test_opacity_from(void **state)
     store_close(s);
 }
 
+/* The value histogram (the control room's) counts the scalar the TF
+ * reads: exactly the replicated level's voxels, each once, in the bins of
+ * their own value -- computed here from the same level read brick by
+ * brick -- for luminance and for alpha (half the volume is alpha 0). */
+static void test_histogram(void **state)
+{
+    (void)state;
+    struct store *s = colour_store();
+    for (int sc = STORE_LUMINANCE; sc <= STORE_A; sc += STORE_A) {
+        assert_int_equal(store_set_scalar(s, (enum store_scalar)sc), 0);
+        struct histo h;
+        assert_int_equal(histo_store(s, -1, &h), 0);
+        const struct oct_layout *lay = store_layout(s);
+        const struct oct_level *lv = &lay->level[h.level];
+        int64_t want[HISTO_BINS] = {0}, n = 0;
+        double lo, hi;
+        store_value_range(s, &lo, &hi);
+        /* every voxel of the level once, from the level as one array */
+        size_t nv = (size_t)(lv->dims[0] * lv->dims[1] * lv->dims[2]);
+        uint8_t *vol = calloc(nv, 4), *buf = malloc((size_t)lay->brick * lay->brick * lay->brick * 4);
+        assert_true(vol && buf);
+        for (int64_t i = 0; i < lv->count; i++) {
+            int64_t id = lv->first + i, g[3], v0[3], c[3];
+            int l;
+            assert_int_equal(store_read_brick(s, id, buf, (size_t)store_brick(s, id)->size), 0);
+            oct_brick_coords(lay, id, &l, g);
+            oct_brick_voxels(lay, l, g, v0, c);
+            for (int64_t z = 0; z < c[2]; z++)
+                for (int64_t y = 0; y < c[1]; y++)
+                    memcpy(vol + 4 * (size_t)(((v0[2] + z) * lv->dims[1] + v0[1] + y) * lv->dims[0] + v0[0]),
+                           buf + 4 * (size_t)((z * c[1] + y) * c[0]), 4 * (size_t)c[0]);
+        }
+        for (size_t i = 0; i < nv; i++, n++) {
+            const uint8_t *p = vol + 4 * i;
+            unsigned v = sc == STORE_LUMINANCE ? store_luminance_e4(p) / 10000 : p[3];
+            int64_t b = v <= lo ? 0 : hi == lo ? 0
+                      : (int64_t)((v - lo) * HISTO_BINS / (hi - lo));
+            want[b < HISTO_BINS ? b : HISTO_BINS - 1]++;
+        }
+        assert_int_equal(h.voxels, n);
+        for (int b = 0; b < HISTO_BINS; b++)
+            if (h.bins[b] != want[b])
+                fail_msg("%s: bin %d holds %lld voxels, expected %lld",
+                         store_scalar_name((enum store_scalar)sc), b, (long long)h.bins[b],
+                         (long long)want[b]);
+        if (sc == STORE_A)
+            assert_true(h.bins[0] >= n / 2);
+        free(vol);
+        free(buf);
+    }
+    store_close(s);
+}
+
 /* Pre-integration tables hold the TF's colour: refused for colour. */
 static void test_pre_refused(void **state)
 {
@@ -225,6 +279,7 @@ int main(void)
         cmocka_unit_test(test_against_reference),
         cmocka_unit_test(test_opacity_from),
         cmocka_unit_test(test_pre_refused),
+        cmocka_unit_test(test_histogram),
     };
     struct bwcl_opts probe = {-1, BWCL_AUTO, BW_RGBA8};
     struct bwcl *cl = bwcl_create(&probe);

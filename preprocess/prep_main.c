@@ -41,7 +41,7 @@ static void usage(FILE *f)
         "Inputs: raw (needs --dims and --type), .nrrd/.nhdr (raw or gzip),\n"
         "        .nii/.nii.gz (NIfTI-1 or -2), .tif/.tiff (a multi-page file or a\n"
         "        folder of slices), a folder of DICOM slices (converted with\n"
-        "        dcm2niix), or --synthetic gradient|marschner-lobb|demo.\n"
+        "        dcm2niix), or --synthetic gradient|marschner-lobb|demo|ramp.\n"
         "  -o, --output STORE      store directory to create (required)\n"
         "  --dims X,Y,Z            raw input: voxels per axis\n"
         "  --type T                raw input: u8, u16, i16 or f32\n"

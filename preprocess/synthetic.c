@@ -10,6 +10,19 @@
  *   The continuous signal is the line through the voxel values (voxel k sits
  *   at p[2] = (k+.5)/nz), clamped to [0, 65535].  A slice is a constant fill.
  *
+ * ramp: u16, linear in all three axes: 16384 px + 16384 py + 32768 pz at
+ *   the voxel centre, rounded, clamped to [0, 65535].  Every voxel value is
+ *   an exact integer when nx and ny divide 8192 and nz divides 16384 (powers
+ *   of two), and a 2x2x2 mean of a linear function is its value at the mean
+ *   centre, so then every coarser level of a store (each a mean of the
+ *   level below, rounded: exact here) holds exactly the ramp of its own
+ *   size: level L of ramp:4096,4096,1024 equals the finest level of
+ *   ramp:512,512,128 voxel for voxel (perf/big.sh checks it).  The
+ *   continuous signal is the ramp at p clamped per axis to the centres of
+ *   the first and last voxel, which is what trilinear interpolation of the
+ *   voxels, clamped at the edge, gives.  Slices add a per-slice constant to
+ *   a table of the x and y terms.
+ *
  * marschner-lobb (Marschner & Lobb 1994, "An evaluation of reconstruction
  *   filters for volume rendering"): on [-1,1]^3,
  *     rho(x,y,z) = (1 - sin(pi z/2) + alpha (1 + rho_r(sqrt(x^2+y^2))))
@@ -59,6 +72,7 @@ static const struct {
     {"gradient", SYNTH_GRADIENT},
     {"marschner-lobb", SYNTH_MARSCHNER_LOBB},
     {"ml", SYNTH_MARSCHNER_LOBB},
+    {"ramp", SYNTH_RAMP},
     {"demo", SYNTH_DEMO},
 };
 
@@ -96,7 +110,7 @@ int synth_parse(const char *spec, struct synth *s)
             s->kind = kinds[i].kind;
     if (s->kind == 0)
         return bw_error(BW_EARG, "synthetic '%s': unknown name '%.*s' "
-                        "(gradient, marschner-lobb, demo)", spec, (int)namelen, spec);
+                        "(gradient, marschner-lobb, demo, ramp)", spec, (int)namelen, spec);
     if (colon == NULL)
         return bw_error(BW_EARG, "synthetic '%s': missing size "
                         "(NAME:N or NAME:X,Y,Z)", spec);
@@ -173,6 +187,25 @@ static uint16_t gradient_voxel(const struct synth *s, int64_t k)
     if (s->dims[2] == 1)
         return 0;
     return (uint16_t)round(65535.0 * (double)k / (double)(s->dims[2] - 1));
+}
+
+/* ---- ramp ---- */
+
+static double ramp_xy(double p) { return 16384.0 * p; }
+static double ramp_z(double pz) { return 32768.0 * pz; }
+
+static uint16_t ramp_store(double v)
+{
+    return (uint16_t)round(clampd(v, 0.0, 65535.0));
+}
+
+/* p clamped to the centres of the first and last voxel along each axis. */
+static double ramp_eval(const struct synth *s, const double p[3])
+{
+    double q[3];
+    for (int a = 0; a < 3; a++)
+        q[a] = clampd(p[a], centre(0, s->dims[a]), centre(s->dims[a] - 1, s->dims[a]));
+    return clampd((ramp_xy(q[0]) + ramp_xy(q[1])) + ramp_z(q[2]), 0.0, 65535.0);
 }
 
 /* ---- Marschner-Lobb: value = (z term + xy term) / (2 (1 + alpha)) ---- */
@@ -277,6 +310,8 @@ double synth_eval(const struct synth *s, const double p[3])
                           ml_xy(s, 2.0 * p[0] - 1.0, 2.0 * p[1] - 1.0));
     case SYNTH_DEMO:
         return demo_eval(p);
+    case SYNTH_RAMP:
+        return ramp_eval(s, p);
     }
     return 0.0;
 }
@@ -292,6 +327,8 @@ uint16_t synth_voxel(const struct synth *s, int64_t i, int64_t j, int64_t k)
         return ml_store(synth_eval(s, p));
     case SYNTH_DEMO:
         return demo_store(demo_eval(p));
+    case SYNTH_RAMP:
+        return ramp_store((ramp_xy(p[0]) + ramp_xy(p[1])) + ramp_z(p[2]));
     }
     return 0;
 }
@@ -302,6 +339,17 @@ int synth__slice_table(const struct synth *s, double **table)
     double *t;
 
     *table = NULL;
+    if (s->kind == SYNTH_RAMP) {             /* x terms, then y terms */
+        if (!(t = malloc((size_t)(nx + ny) * sizeof *t)))
+            return bw_error(BW_ENOMEM, "synthetic: cannot allocate a %lld + %lld "
+                            "ramp table", (long long)nx, (long long)ny);
+        for (int64_t i = 0; i < nx; i++)
+            t[i] = ramp_xy(centre(i, nx));
+        for (int64_t j = 0; j < ny; j++)
+            t[nx + j] = ramp_xy(centre(j, ny));
+        *table = t;
+        return 0;
+    }
     if (s->kind != SYNTH_MARSCHNER_LOBB || nx > ML_TABLE_MAX / ny)
         return 0;
     t = malloc((size_t)(nx * ny) * sizeof *t);
@@ -327,6 +375,13 @@ void synth__fill_slice(const struct synth *s, const double *table, int64_t k,
         uint16_t v = gradient_voxel(s, k);
         for (size_t i = 0; i < n; i++)
             out[i] = v;
+    } else if (s->kind == SYNTH_RAMP && table != NULL) {
+        double zterm = ramp_z(centre(k, s->dims[2]));
+        for (int64_t j = 0; j < ny; j++) {
+            double y = table[nx + j];
+            for (int64_t i = 0; i < nx; i++)
+                out[j * nx + i] = ramp_store((table[i] + y) + zterm);
+        }
     } else if (s->kind == SYNTH_MARSCHNER_LOBB && table != NULL) {
         double zterm = ml_z(2.0 * centre(k, s->dims[2]) - 1.0);
         for (size_t i = 0; i < n; i++)

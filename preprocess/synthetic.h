@@ -6,7 +6,9 @@
  * k has round(65535*k/(nz-1)), 0 when nz == 1), "marschner-lobb" (the
  * Marschner-Lobb signal, fM = 6, alpha = 0.25, over [-1,1]^3, values in
  * [0,1], stored as u16 with mapping [0,1]), "demo" (u16 nested shells and
- * blobs, values 0..65535).  Spec: "NAME:N" (cube) or "NAME:X,Y,Z".
+ * blobs, values 0..65535), "ramp" (u16, 16384 px + 16384 py + 32768 pz at
+ * the voxel centre: exact under the bricker's 2x2x2 means for power-of-two
+ * sizes, so each coarser level is the ramp of its size; see synthetic.c).  Spec: "NAME:N" (cube) or "NAME:X,Y,Z".
  *
  * Coordinates: p in [0,1]^3 is the normalized position in the volume box;
  * voxel (i,j,k) is evaluated at its centre ((i+.5)/nx, (j+.5)/ny, (k+.5)/nz).
@@ -17,13 +19,13 @@
 #include "bw.h"
 #include <stdint.h>
 
-enum synth_kind { SYNTH_GRADIENT = 1, SYNTH_MARSCHNER_LOBB, SYNTH_DEMO };
+enum synth_kind { SYNTH_GRADIENT = 1, SYNTH_MARSCHNER_LOBB, SYNTH_DEMO, SYNTH_RAMP };
 
 struct synth {
     enum synth_kind kind;
     int64_t dims[3];
     double fm, alpha;             /* Marschner-Lobb parameters */
-    enum bw_type input_type;      /* BW_U16 (gradient, demo), BW_F32 (ML) */
+    enum bw_type input_type;      /* BW_U16 (gradient, demo, ramp), BW_F32 (ML) */
     double map_lo, map_hi;        /* input units of stored 0 and 65535 */
 };
 

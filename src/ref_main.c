@@ -52,7 +52,7 @@ static void usage(FILE *f)
         "(half-float premultiplied RGBA, transparent background) for every tile.\n"
         "  --store STORE          brick store to render (from brickwall-prep)\n"
         "  --level L              store level to sample, 0 = root (default: the finest)\n"
-        "  --synthetic NAME:N     synthetic volume gradient|marschner-lobb|demo, N or X,Y,Z\n"
+        "  --synthetic NAME:N     synthetic volume gradient|marschner-lobb|demo|ramp, N or X,Y,Z\n"
         "                         voxels; box [0,N] with spacing 1, like brickwall-prep\n"
         "  --wall WALL            wall preset (desktop, 2x2, lambdatable, lambdavision)\n"
         "                         or JSON file\n"

@@ -313,7 +313,7 @@ static void set_brick_params(bw_brick_params *p, const struct renderer *r, int64
         p->u_lo[a] = lod && lo[a] > vlo[a] && u < 0 ? (float)fmax(u, -0.5) : 0.0f;
     }
     p->outer = outer_faces(r, lo, hi);
-    double s0 = render_s0(lay);
+    double s0 = r->o.opacity_unit > 0 ? r->o.opacity_unit : render_s0(lay);
     if (lod) {
         int ks = lod_level_stride(lay, l);
         double dz = render_sample_step(lay, lay->nlevels - 1, r->o.sampling) * ks;

@@ -52,6 +52,10 @@ struct render_opts {
     int jitter;              /* 1: per-pixel lattice offsets (shared.h) */
     int preint_n;            /* pre table entries per axis for u16 data; 0:
                                 TF_PREINT_N16 (u8 always TF_PREINT_N8) */
+    double opacity_unit;     /* world thickness whose opacity the TF gives;
+                                0: render_s0 (the smallest finest spacing).
+                                Two stores of one volume at different
+                                resolutions draw alike only with one unit */
 };
 
 /* Clipping: samples outside the box or any plane are not taken, bricks

@@ -43,7 +43,7 @@ struct args {
     int frames, max_frames, level, png16, exr, mosaic, bezels, tf_rescale, device, quiet;
     int have_window;
     double window[2];       /* --window CENTER,WIDTH, input units */
-    double sampling, ert, lod_error, frame_budget_ms;
+    double sampling, ert, lod_error, frame_budget_ms, opacity_unit;
     int progressive, motion_scale;
     struct render_clip clip;
     const char *control, *path, *http, *http_token;
@@ -102,7 +102,9 @@ static void usage(FILE *f)
         "  --path FILE.json     camera keyframes for the --frames of a movie\n"
         "  --clip-box X0,Y0,Z0,X1,Y1,Z1  draw only inside this box (world units)\n"
         "  --clip-plane NX,NY,NZ,D       draw only where NX*x+NY*y+NZ*z+D >= 0 (up to 6)\n"
-        "  --sampling F         samples per voxel of the level drawn (default 1)\n");
+        "  --sampling F         samples per voxel of the level drawn (default 1)\n"
+        "  --opacity-unit U     world thickness whose opacity the TF gives (default:\n"
+        "                       the smallest finest voxel spacing)\n");
     fprintf(f,
         "  --classify M         post: the TF at each sample (default); pre: pre-integrated\n"
         "                       over each segment between samples (catches thin features);\n"
@@ -146,7 +148,7 @@ static int parse_args(int argc, char **argv, struct args *a)
            O_MOSAIC, O_BEZELS, O_BG, O_STATS, O_LOGDIR, O_RESCALE, O_NOSKIP, O_QUIET,
            O_LOD, O_PROG, O_CLIPBOX, O_CLIPPLANE, O_CONTROL, O_MOTION, O_FBUDGET, O_PATH,
            O_HTTP, O_CLASSIFY, O_JITTER, O_WINDOW, O_DISPLAY,
-           O_HTTP_TOKEN, O_PREFETCH, O_READAHEAD, O_OPACITY_FROM };
+           O_HTTP_TOKEN, O_PREFETCH, O_READAHEAD, O_OPACITY_FROM, O_OPUNIT };
     static const struct option opts[] = {
         {"store", 1, 0, O_STORE}, {"wall", 1, 0, O_WALL}, {"camera", 1, 0, O_CAMERA},
         {"tf", 1, 0, O_TF}, {"out", 1, 0, O_OUT}, {"frames", 1, 0, O_FRAMES}, {"max-frames", 1, 0, O_MAXF},
@@ -166,6 +168,7 @@ static int parse_args(int argc, char **argv, struct args *a)
         {"display", 0, 0, O_DISPLAY}, {"http-token", 1, 0, O_HTTP_TOKEN},
         {"prefetch", 1, 0, O_PREFETCH}, {"readahead", 1, 0, O_READAHEAD},
         {"opacity-from", 1, 0, O_OPACITY_FROM},
+        {"opacity-unit", 1, 0, O_OPUNIT},
         {"help", 0, 0, 'h'}, {0, 0, 0, 0}};
     memset(a, 0, sizeof *a);
     a->wall = "desktop";
@@ -212,6 +215,10 @@ static int parse_args(int argc, char **argv, struct args *a)
         case O_SAMPLING:
             if (args_double(optarg, 1e-3, 1e3, &a->sampling) < 0)
                 return bw_error(BW_EARG, "--sampling: bad value '%s' (0.001..1000)", optarg);
+            break;
+        case O_OPUNIT:
+            if (args_double(optarg, 1e-12, 1e12, &a->opacity_unit) < 0)
+                return bw_error(BW_EARG, "--opacity-unit: bad value '%s' (a world length, 1e-12..1e12)", optarg);
             break;
         case O_ERT:
             if (args_double(optarg, 0.01, 1, &a->ert) < 0)
@@ -567,7 +574,8 @@ static int setup_render(struct job *j)
     struct brick_source src;
     fetcher_source(j->fetch, &src);
     struct render_opts ro = {a->level, a->sampling, a->ert, a->device_mem, a->bricks,
-                             a->device, a->empty_skip, a->classify, a->jitter, a->preint_n};
+                             a->device, a->empty_skip, a->classify, a->jitter, a->preint_n,
+                             a->opacity_unit};
     if (!(j->r = renderer_create(j->s, &ro, &src)))
         return -1;
     renderer_set_clip(j->r, &a->clip);

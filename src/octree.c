@@ -12,6 +12,12 @@ static int64_t bricks_along(int64_t n, int b)
 int oct_layout_init(struct oct_layout *o, const int64_t dims[3],
                     const double spacing[3], int brick)
 {
+    return oct_layout_init_policy(o, dims, spacing, brick, OCT_HALVE_NARROW);
+}
+
+int oct_layout_init_policy(struct oct_layout *o, const int64_t dims[3],
+                           const double spacing[3], int brick, enum oct_policy policy)
+{
     static const char axis[] = "xyz";
     if (brick < 2 || brick > 4096)
         return bw_error(BW_EARG, "brick size %d: must be in 2..4096", brick);
@@ -26,6 +32,7 @@ int oct_layout_init(struct oct_layout *o, const int64_t dims[3],
         o->spacing[a] = spacing[a];
     }
     o->brick = brick;
+    o->policy = policy;
 
     /* Build from the finest level up, then reverse into root-first order. */
     struct oct_level tmp[OCT_MAX_LEVELS];
@@ -45,8 +52,14 @@ int oct_layout_init(struct oct_layout *o, const int64_t dims[3],
         n++;
         if (d[0] <= brick && d[1] <= brick && d[2] <= brick)
             break;
+        /* The narrowest voxel among the axes still longer than one brick
+         * (octree.h); OCT_HALVE_ALL halves every axis longer than 1. */
+        double wref = INFINITY;
         for (int a = 0; a < 3; a++)
-            if (d[a] > 1) {
+            if (d[a] > brick)
+                wref = fmin(wref, ldexp(spacing[a], sh[a]));
+        for (int a = 0; a < 3; a++)
+            if (d[a] > 1 && (policy == OCT_HALVE_ALL || ldexp(spacing[a], sh[a]) < 2.0 * wref)) {
                 d[a] = (d[a] + 1) / 2;
                 sh[a]++;
             }

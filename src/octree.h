@@ -4,11 +4,30 @@
  * Pure arithmetic, shared by prep, render, info and ref; no I/O.
  *
  * Levels: level 0 is the root (coarsest), level nlevels-1 is the full
- * resolution.  Going one level coarser halves every axis whose size is > 1
- * (new = ceil(old/2)); such an axis' voxels become twice as wide, so a coarse
- * voxel covers up to 2x2x2 voxels of the next finer level.  Coarsening stops as
- * soon as the whole level fits in one brick, so flat volumes (4000x3000x23)
- * get no wasted levels and every stored brick intersects the volume.
+ * resolution.  Going one level coarser halves some axes (new = ceil(old/2));
+ * a halved axis' voxels become twice as wide, so a coarse voxel covers up to
+ * 2x2x2 voxels of the next finer level.  Which axes (OCT_HALVE_NARROW, the
+ * rule of every new store): let w_ref be the narrowest voxel width (world
+ * units, spacing * 2^shift) among the axes still longer than one brick;
+ * every axis longer than one voxel whose width is below 2 w_ref is halved.
+ * So
+ *   - with isotropic spacing (or any whose widths stay within a factor 2)
+ *     every axis longer than 1 is halved, as before this rule: a thin axis
+ *     (4000x3000x23: 23, 12, 6, 3, 2, 1) shrinks with the others and adds
+ *     neither levels nor bricks, and its coarse voxels stay cubes;
+ *   - an axis already coarser than 2 w_ref waits until the others catch up
+ *     (spacing 1,1,8: x and y are halved three times before z is), so a
+ *     coarse level never makes the widest voxel edge -- what the LOD rule
+ *     measures (lod.h) -- wider than it has to, and voxels tend to cubes;
+ *   - the narrowest axis longer than one brick is halved at every step, so
+ *     the bricks get fewer at every level; levels are those the longest
+ *     axis needs, plus, only when a long axis waits, up to log2 of the
+ *     spacing ratio more (256x256x2000 at spacing 1,1,10: 8 levels, not 6).
+ * OCT_HALVE_ALL, the rule of stores made before, halved every axis longer
+ * than 1; the reader accepts either (store.c), and with isotropic spacing
+ * the two are the same layout.  Coarsening stops as soon as the whole level
+ * fits in one brick, so flat volumes get no wasted levels and every stored
+ * brick intersects the volume.
  *
  * Bricks: at most B voxels per axis; neighbouring bricks of a level share one
  * boundary voxel (brick g starts at voxel g*(B-1)), so trilinear interpolation
@@ -46,21 +65,29 @@ struct oct_level {
     int64_t count;      /* bricks in the level */
 };
 
+/* Which axes a coarser level halves (see above). */
+enum oct_policy { OCT_HALVE_NARROW = 0, OCT_HALVE_ALL = 1 };
+
 struct oct_layout {
     int64_t dims[3];    /* finest-level voxels */
     double spacing[3];  /* finest-level voxel size, world units */
     int brick;          /* B: voxels per brick edge, >= 2 */
+    enum oct_policy policy;
     int nlevels;
     int64_t nbricks;    /* all levels */
     struct oct_level level[OCT_MAX_LEVELS];
 };
 
-/* Fills *o for a volume of dims voxels.  Returns 0, or -BW_EARG when a dim is
+/* Fills *o for a volume of dims voxels under OCT_HALVE_NARROW.  Returns 0, or -BW_EARG when a dim is
  * < 1 or > 2^31, a spacing is not finite and > 0, or brick < 2, or
  * -BW_ERANGE when the octree would have more than OCT_MAX_BRICKS bricks
  * (message recorded). */
 int oct_layout_init(struct oct_layout *o, const int64_t dims[3],
                     const double spacing[3], int brick);
+/* The same under an explicit rule (OCT_HALVE_ALL: stores made before
+ * OCT_HALVE_NARROW). */
+int oct_layout_init_policy(struct oct_layout *o, const int64_t dims[3],
+                           const double spacing[3], int brick, enum oct_policy policy);
 
 /* Id of brick g at level, or -1 when it does not exist. */
 int64_t oct_brick_id(const struct oct_layout *o, int level, const int64_t g[3]);

@@ -318,6 +318,22 @@ static int parse_nodata(struct store *s, const char *path)
     return rc;
 }
 
+/* 1 when the index's level count, brick count and level table (in buf of
+ * len bytes) are those of lay. */
+static int level_table_matches(const struct oct_layout *lay, uint32_t nlevels,
+                               uint64_t nbricks, const unsigned char *buf, size_t len)
+{
+    if (nlevels != (uint32_t)lay->nlevels || nbricks != (uint64_t)lay->nbricks ||
+        len < INDEX_HEADER + (size_t)lay->nlevels * LEVEL_ENTRY)
+        return 0;
+    const unsigned char *p = buf + INDEX_HEADER;
+    for (int l = 0; l < lay->nlevels; l++, p += LEVEL_ENTRY)
+        for (int a = 0; a < 3; a++)
+            if ((int64_t)get64(p + 8 * a) != lay->level[l].dims[a])
+                return 0;
+    return 1;
+}
+
 static int parse_index(struct store *s, const unsigned char *buf, size_t len,
                        const char *path)
 {
@@ -374,6 +390,15 @@ static int parse_index(struct store *s, const unsigned char *buf, size_t len,
         return bw_error(BW_EFORMAT, "%s: field 'value mapping': [%g, %g] is not a range", path, m->map_lo, m->map_hi);
     if (oct_layout_init(&s->lay, m->dims, m->spacing, m->brick) < 0)
         return bw_error(BW_EFORMAT, "%s: %s", path, bw_errmsg());
+    /* A store made before OCT_HALVE_NARROW has the layout of OCT_HALVE_ALL
+     * (octree.h); the two differ only under anisotropic spacing, and the
+     * level table says which (checked in full below). */
+    if (!level_table_matches(&s->lay, nlevels, nbricks, buf, len)) {
+        struct oct_layout old;
+        if (oct_layout_init_policy(&old, m->dims, m->spacing, m->brick, OCT_HALVE_ALL) == 0 &&
+            level_table_matches(&old, nlevels, nbricks, buf, len))
+            s->lay = old;
+    }
     if (nlevels != (uint32_t)s->lay.nlevels)
         return bw_error(BW_EFORMAT, "%s: field 'levels': %u, the dims imply %d", path, nlevels, s->lay.nlevels);
     if (nbricks != (uint64_t)s->lay.nbricks)

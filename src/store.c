@@ -399,6 +399,7 @@ static int parse_index(struct store *s, const unsigned char *buf, size_t len,
             level_table_matches(&old, nlevels, nbricks, buf, len))
             s->lay = old;
     }
+    m->policy = s->lay.policy;
     if (nlevels != (uint32_t)s->lay.nlevels)
         return bw_error(BW_EFORMAT, "%s: field 'levels': %u, the dims imply %d", path, nlevels, s->lay.nlevels);
     if (nbricks != (uint64_t)s->lay.nbricks)
@@ -1005,7 +1006,7 @@ struct store_writer *store_writer_create(const char *dir, const struct store_met
         bw_error(BW_EARG, "--shards: %d not in 1..%d", meta->nshards, MAX_SHARDS);
         goto fail;
     }
-    if (oct_layout_init(&w->lay, meta->dims, meta->spacing, meta->brick) < 0)
+    if (oct_layout_init_policy(&w->lay, meta->dims, meta->spacing, meta->brick, meta->policy) < 0)
         goto fail;
     struct stat st;
     if (!force && lstat(dir, &st) == 0) {

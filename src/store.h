@@ -72,6 +72,11 @@ struct store_meta {
     uint8_t uuid[16];
     int nodata;                 /* stored 0 is no data (u16 only; see above) */
     int64_t nodata_voxels;      /* input voxels without data (NaN) */
+    /* Which axes coarser levels halve (octree.h): OCT_HALVE_NARROW (0) for
+     * every new store; a reader reports OCT_HALVE_ALL for a store made
+     * before that rule whose level table shows it (anisotropic spacing);
+     * the writer takes it only so tests can make such a store. */
+    enum oct_policy policy;
 };
 
 struct store_brick {

@@ -1,0 +1,125 @@
+#!/bin/sh
+# tests/shape.sh - extreme shapes and anisotropic spacing (octree.h's
+# OCT_HALVE_NARROW): what coarser levels do with a thin axis, checked on
+# stores, against numbers worked out by hand from the rule, and pictures at
+# every level against brickwall-ref.
+#
+#   rgb      a 4000x300x23 RGB TIFF stack (tests/lib/mktiff.py, the
+#            independent writer), stored rgba8: 7 levels (as many as x
+#            needs), bricks per level 1 2 4 8 32 96 320 (z is one brick deep
+#            at every level: the thin axis multiplies neither), each level's
+#            dims and bytes, index.bwi exactly 160 + 64 a level + 72 a brick
+#            + its JSON (33944 bytes of tables), the finest voxels equal to
+#            the input, --verify clean.  Colour is not drawn yet (no
+#            --opacity-from), so the pictures below are grey.
+#   grey     demo:4000,300,23 (spacing 1): the same levels; each level L
+#            drawn with --level L against brickwall-ref --level L.
+#   aniso    demo:4000,300,23 at spacing 1,1,16 (slices 16x thicker): z is
+#            kept at 23 voxels while x and y catch up (dims 63x5x6,
+#            125x10x12, then 23 deep from level 2 on), the same bricks;
+#            every level against brickwall-ref (world box 4000x300x368);
+#            and a negative control: the picture of the spacing-1 store
+#            must differ from it (so the comparison sees spacing).
+# Prints PASS/FAIL lines and "shape: N passed, N failed".
+BUILD=${BUILD:-build}
+PY=${PYTHON:-/usr/bin/python3}
+pass=0; fail=0
+ok() { pass=$((pass + 1)); echo "PASS $1"; }
+bad() { fail=$((fail + 1)); echo "FAIL $1"; }
+T=$(mktemp -d /tmp/bw_shape_XXXXXX) || { echo "FAIL mktemp"; exit 1; }
+trap 'rm -rf "$T"' EXIT
+trap 'exit 1' INT TERM
+export POCL_CACHE_DIR=${POCL_CACHE_DIR:-/tmp/brickwall-pocl-cache}
+
+# levels STORE: "L DIMS BRICKS COUNT BYTES" per level, from brickwall-info
+levels() { "$BUILD/brickwall-info" "$1" | awk '/^  *[0-9]+  / { print $1, $2, $3, $4, $5 }'; }
+# check_levels NAME STORE EXPECTED: the level table against EXPECTED
+check_levels() {
+  levels "$2" > "$T/$1.levels"
+  printf '%s\n' "$3" > "$T/$1.want"
+  if cmp -s "$T/$1.levels" "$T/$1.want"; then ok "$1: levels, dims, bricks and bytes per level"
+  else bad "$1: level table"; diff "$T/$1.want" "$T/$1.levels" | sed 's/^/    | /'; fi
+}
+
+# ---- rgb: 4000x300x23 RGB, stored rgba8 ----
+$PY tests/lib/mktiff.py stack "$T/rgb/" 4000 300 23 rgb8 7 deflate little 16 "$T/rgb.raw" > /dev/null 2>&1 ||
+  bad "rgb: mktiff.py stack"
+if "$BUILD/brickwall-prep" "$T/rgb" -o "$T/rgb.store" --quiet > /dev/null 2> "$T/rgb.err"; then
+  # bytes: voxels per level (brick voxels, shared faces counted per brick) x 4
+  check_levels rgb "$T/rgb.store" "0 63x5x1 1x1x1 1 1260
+1 125x10x1 2x1x1 2 5040
+2 250x19x2 4x1x1 4 38456
+3 500x38x3 8x1x1 8 231192
+4 1000x75x6 16x2x1 32 1851360
+5 2000x150x12 32x3x1 96 14818176
+6 4000x300x23 64x5x1 320 113633984"
+  json=$("$BUILD/brickwall-info" "$T/rgb.store" | sed -n 's/^metadata   //p' | tr -d '\n' | wc -c)
+  size=$(stat -c %s "$T/rgb.store/index.bwi")
+  want=$((160 + 64 * 7 + 72 * 463 + json))
+  if [ "$size" = "$want" ] && [ "$size" -lt 65536 ]; then ok "rgb: index.bwi $size bytes = 160 + 64 x 7 levels + 72 x 463 bricks + $json of JSON"
+  else bad "rgb: index.bwi is $size bytes, expected $want (463 bricks)"; fi
+  "$BUILD/brickwall-info" "$T/rgb.store" --export 6 "$T/rgb.exp" > /dev/null 2>&1
+  if cmp -s "$T/rgb.raw" "$T/rgb.exp"; then ok "rgb: finest level equals the input voxel for voxel"
+  else bad "rgb: finest level differs from the input: $(cmp "$T/rgb.raw" "$T/rgb.exp" 2>&1 | head -n 1)"; fi
+  if "$BUILD/brickwall-info" "$T/rgb.store" --verify > "$T/rgb.verify" 2>&1; then ok "rgb: --verify"
+  else bad "rgb: --verify: $(head -n 1 "$T/rgb.verify")"; fi
+else
+  bad "rgb: brickwall-prep: $(head -n 1 "$T/rgb.err")"
+fi
+rm -rf "$T/rgb" "$T/rgb.raw" "$T/rgb.exp" "$T/rgb.store"
+
+# ---- grey and aniso: the same shape drawn at every level ----
+# One 320x72 tile looking down at 60 degrees; distance 0.7 diagonals, so the
+# 4000-wide slab fills most of the width.
+printf '{"tiles": [1, 1], "tile_px": [320, 72], "view_angle": 30}\n' > "$T/wall.json"
+CAM=orbit:azimuth=10,elevation=60,distance=0.7
+# TF over absolute values (the demo's shells and blobs), the same for both
+"$BUILD/brickwall-prep" --synthetic demo:4000,300,23 -o "$T/grey.store" --quiet > /dev/null 2> "$T/grey.err" ||
+  bad "grey: brickwall-prep: $(head -n 1 "$T/grey.err")"
+"$BUILD/brickwall-prep" --synthetic demo:4000,300,23 --spacing 1,1,16 -o "$T/aniso.store" --quiet > /dev/null 2> "$T/aniso.err" ||
+  bad "aniso: brickwall-prep: $(head -n 1 "$T/aniso.err")"
+check_levels grey "$T/grey.store" "0 63x5x1 1x1x1 1 630
+1 125x10x1 2x1x1 2 2520
+2 250x19x2 4x1x1 4 19228
+3 500x38x3 8x1x1 8 115596
+4 1000x75x6 16x2x1 32 925680
+5 2000x150x12 32x3x1 96 7409088
+6 4000x300x23 64x5x1 320 56816992"
+check_levels aniso "$T/aniso.store" "0 63x5x6 1x1x1 1 3780
+1 125x10x12 2x1x1 2 30240
+2 250x19x23 4x1x1 4 221122
+3 500x38x23 8x1x1 8 886236
+4 1000x75x23 16x2x1 32 3548440
+5 2000x150x23 32x3x1 96 14200752
+6 4000x300x23 64x5x1 320 56816992"
+
+# draw NAME STORE LEVEL: brickwall-render and brickwall-ref of that level,
+# compared; PSNR at least MIN dB
+draw() {
+  name=$1; store=$2; l=$3; min=$4
+  "$BUILD/brickwall-render" --store "$store" --wall "$T/wall.json" --camera $CAM --tf ct-bone \
+    --level "$l" --sampling 2 --exr --out "$T/r_$name$l" --quiet > "$T/r.log" 2>&1 ||
+    { bad "$name level $l: brickwall-render: $(tail -n 1 "$T/r.log")"; return; }
+  rm -f "$T/r_$name$l"/*.png
+  "$BUILD/brickwall-ref" --store "$store" --level "$l" --wall "$T/wall.json" --camera $CAM --tf ct-bone \
+    --step-fraction 0.25 --out "$T/f_$name$l" > "$T/f.log" 2>&1 ||
+    { bad "$name level $l: brickwall-ref: $(tail -n 1 "$T/f.log")"; return; }
+  if out=$("$BUILD/brickwall-compare" "$T/r_$name$l" "$T/f_$name$l" --psnr-min "$min" 2>&1); then
+    ok "$name level $l vs brickwall-ref: $(printf '%s\n' "$out" | tail -n 1 | cut -d' ' -f2-4 | tr -s ' ')"
+  else
+    bad "$name level $l vs brickwall-ref (PSNR >= $min): $(printf '%s\n' "$out" | tail -n 1)"
+  fi
+}
+for l in 0 1 2 3 4 5 6; do
+  draw grey "$T/grey.store" $l 35
+  draw aniso "$T/aniso.store" $l 35
+done
+# the negative control: spacing changes the picture far beyond the threshold
+if "$BUILD/brickwall-compare" "$T/r_grey6" "$T/f_aniso6" --psnr-min 35 > "$T/neg.out" 2>&1; then
+  bad "aniso: the spacing-1 picture passes as the spacing-16 one: $(tail -n 1 "$T/neg.out")"
+else
+  ok "aniso: the spacing-1 picture fails against the spacing-16 reference ($(tail -n 1 "$T/neg.out" | cut -d' ' -f2-3 | tr -s ' '))"
+fi
+
+echo "shape: $pass passed, $fail failed"
+[ $fail -eq 0 ]

@@ -105,7 +105,7 @@ draw() {
     --step-fraction 0.25 --out "$T/f_$name$l" > "$T/f.log" 2>&1 ||
     { bad "$name level $l: brickwall-ref: $(tail -n 1 "$T/f.log")"; return; }
   if out=$("$BUILD/brickwall-compare" "$T/r_$name$l" "$T/f_$name$l" --psnr-min "$min" 2>&1); then
-    ok "$name level $l vs brickwall-ref: $(printf '%s\n' "$out" | tail -n 1 | cut -d' ' -f2-4 | tr -s ' ')"
+    ok "$name level $l vs brickwall-ref: $(printf '%s\n' "$out" | tail -n 1 | awk '{ print $3, $4 }')"
   else
     bad "$name level $l vs brickwall-ref (PSNR >= $min): $(printf '%s\n' "$out" | tail -n 1)"
   fi
@@ -118,7 +118,7 @@ done
 if "$BUILD/brickwall-compare" "$T/r_grey6" "$T/f_aniso6" --psnr-min 35 > "$T/neg.out" 2>&1; then
   bad "aniso: the spacing-1 picture passes as the spacing-16 one: $(tail -n 1 "$T/neg.out")"
 else
-  ok "aniso: the spacing-1 picture fails against the spacing-16 reference ($(tail -n 1 "$T/neg.out" | cut -d' ' -f2-3 | tr -s ' '))"
+  ok "aniso: the spacing-1 picture fails against the spacing-16 reference ($(tail -n 1 "$T/neg.out" | awk '{ print $3 }'))"
 fi
 
 echo "shape: $pass passed, $fail failed"

@@ -643,6 +643,68 @@ static void test_scalar_ranges(void **state)
     free(vol);
 }
 
+/* A store made under the old rule (every axis halved, OCT_HALVE_ALL) at a
+ * spacing where the rules differ opens with that layout, and one made now
+ * with OCT_HALVE_NARROW's; each round-trips its voxels at every level. */
+static void test_layout_policies_open(void **state)
+{
+    (void)state;
+    int64_t d[3] = {40, 36, 20};
+    uint16_t *vol = malloc((size_t)(d[0] * d[1] * d[2]) * 2);
+    assert_non_null(vol);
+    for (int64_t i = 0; i < d[0] * d[1] * d[2]; i++)
+        vol[i] = (uint16_t)(i * 2654435761u >> 16);
+    for (int pol = 0; pol < 2; pol++) {
+        struct store_meta m = {0};
+        memcpy(m.dims, d, sizeof m.dims);
+        m.spacing[0] = 1; m.spacing[1] = 1; m.spacing[2] = 4;
+        m.brick = 8;
+        m.type = m.input_type = BW_U16;
+        m.map_hi = 65535;
+        m.nshards = 2;
+        m.policy = pol ? OCT_HALVE_ALL : OCT_HALVE_NARROW;
+        char dir[400];
+        snprintf(dir, sizeof dir, "%s/policy%d", tmpdir, pol);
+        struct store_writer *w = store_writer_create(dir, &m, 4096, 1);
+        assert_non_null(w);
+        struct bricker *b = bricker_create(w, m.type, 0);
+        assert_non_null(b);
+        for (int64_t z = 0; z < d[2]; z++)
+            assert_int_equal(bricker_slice(b, vol + z * d[0] * d[1]), 0);
+        assert_int_equal(bricker_finish(b), 0);
+        bricker_destroy(b);
+        assert_int_equal(store_writer_commit(w, "{}"), 0);
+        struct store *s = store_open(dir);
+        if (!s)
+            fail_msg("store_open: %s", bw_errmsg());
+        struct oct_layout want;
+        assert_int_equal(oct_layout_init_policy(&want, d, m.spacing, 8, m.policy), 0);
+        const struct oct_layout *lay = store_layout(s);
+        assert_int_equal(store_meta(s)->policy, m.policy);
+        assert_int_equal(lay->policy, m.policy);
+        assert_int_equal(lay->nlevels, want.nlevels);
+        for (int l = 0; l < want.nlevels; l++)
+            for (int a = 0; a < 3; a++) {
+                assert_int_equal(lay->level[l].dims[a], want.level[l].dims[a]);
+                assert_int_equal(lay->level[l].shift[a], want.level[l].shift[a]);
+            }
+        /* z is 4x wider: NARROW keeps it at 20 voxels for two levels, ALL
+         * halves it at once (20, 10, 5) */
+        int F = lay->nlevels - 1;
+        assert_int_equal(lay->level[F - 1].dims[2], pol ? 10 : 20);
+        assert_int_equal(lay->level[F - 2].dims[2], pol ? 5 : 20);
+        /* every level's bricks agree with their neighbours and the finest is
+         * the input */
+        void *fine = assemble(s, F);
+        assert_memory_equal(fine, vol, (size_t)(d[0] * d[1] * d[2]) * 2);
+        free(fine);
+        for (int l = 0; l < F; l++)
+            free(assemble(s, l));
+        store_close(s);
+    }
+    free(vol);
+}
+
 static void test_crc32c_known_value(void **state)
 {
     (void)state;
@@ -668,6 +730,7 @@ int main(void)
         cmocka_unit_test(test_bad_store_inputs),
         cmocka_unit_test(test_version1_store),
         cmocka_unit_test(test_scalar_ranges),
+        cmocka_unit_test(test_layout_policies_open),
     };
     return cmocka_run_group_tests(tests, setup_dir, teardown_dir);
 }

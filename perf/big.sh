@@ -18,8 +18,8 @@
 # for byte the same.  Either check failing fails the script.
 #
 # Memory: the script refuses to start (one line, exit 1) when MemAvailable
-# is below what the 4 ranks may hold (2 x 1 GiB caches + 512 MiB each) plus
-# prep's 1 GiB; every step's exit status is checked, and a step killed by a
+# is below what the 4 ranks may hold (2 x 1 GiB caches + 2 GiB each: tiles,
+# PoCL, MPI; measured peak 3.6 GiB a rank) plus prep's 1 GiB; every step's exit status is checked, and a step killed by a
 # signal (the OOM killer's SIGKILL included) fails the script naming it.
 #
 # Disk: the store lives for the whole run under `flock $BIGSTORE_LOCK`
@@ -31,7 +31,9 @@
 # (one row per frame and rank, from the renderer's --stats, read by column
 # name).  FRAMES (default 2: the orbit's frames are 360/FRAMES degrees apart, so the
 # second views the far side).  ratio = dd seconds / prep seconds (1 = prep
-# as fast as only writing its output).
+# as fast as only writing its output); prep_cpu_s is prep's user + system
+# seconds (on a loaded machine the elapsed time is mostly waiting for a
+# CPU); load_before/load_after are the 1-minute load averages.
 # QUICK=1: ramp:128,128,64 against ramp:16,16,8 (level 0 of both), bricks
 # 16, the 2x2 wall, no lock, CSV into $QUICK_DIR: seconds, for
 # tests/perf_quick.sh.
@@ -40,7 +42,7 @@ BUILD=${BUILD:-build}
 LOCK=${BIGSTORE_LOCK:-/work/bigstore.lock}
 if [ "${QUICK:-0}" = 1 ]; then
   SMALL=16,16,8; BIG=128,128,64; BRICK=16; WALL=2x2; FRAMES=${FRAMES:-2}
-  MEM=1G; CACHE=64M
+  MEM=1G; CACHE=64M; OVERHEAD=256M
   outdir=${QUICK_DIR:-$(mktemp -d /tmp/bw_big_quick_out_XXXXXX)}
 else
   if [ -z "$BIG_LOCKED" ]; then
@@ -48,7 +50,7 @@ else
     BIG_LOCKED=1 exec flock "$LOCK" sh "$0" "$@"
   fi
   SMALL=512,512,128; BIG=4096,4096,1024; BRICK=64; WALL=lambdavision; FRAMES=${FRAMES:-2}
-  MEM=1G; CACHE=1G
+  MEM=1G; CACHE=1G; OVERHEAD=2G
   outdir=perf/results
 fi
 NP=4
@@ -74,10 +76,10 @@ now() { date +%s.%N; }
 secs() { awk -v a="$1" -v b="$2" 'BEGIN { printf "%.3f", b - a }'; }
 
 cap() { case $1 in *G) echo $(( ${1%G} << 30 ));; *M) echo $(( ${1%M} << 20 ));; esac; }
-need=$(( NP * (2 * $(cap $CACHE) + (512 << 20)) + (1 << 30) ))
+need=$(( NP * (2 * $(cap $CACHE) + $(cap $OVERHEAD)) + (1 << 30) ))
 avail=$(awk '/^MemAvailable:/ { printf "%.0f\n", $2 * 1024 }' /proc/meminfo)
 ram=$(awk '/^MemTotal:/ { printf "%.0f\n", $2 * 1024 }' /proc/meminfo)
-[ "$avail" -ge "$need" ] || fail "/proc/meminfo: MemAvailable $((avail >> 20)) MiB is below the $((need >> 20)) MiB that $NP ranks with $CACHE caches and prep --mem $MEM may hold; not started"
+[ "$avail" -ge "$need" ] || fail "/proc/meminfo: MemAvailable $((avail >> 20)) MiB is below the $((need >> 20)) MiB that $NP ranks with $CACHE caches (+ $OVERHEAD each) and prep --mem $MEM may hold; not started"
 
 # A TF over absolute values (not fitted to the data's range, which differs
 # between the two stores): every voxel a little opaque, so rays end early.
@@ -88,14 +90,16 @@ cat > "$WORK/tf.json" <<'EOF'
 EOF
 
 # ---- prep ----
+load_before=$(cut -d' ' -f1 /proc/loadavg)
 nvox=$(echo "$BIG" | awk -F, '{ printf "%.0f", $1 * $2 * $3 }')
 vbytes=$((nvox * 2))
 t0=$(now)
-run "brickwall-prep $BIG" /usr/bin/time -f '%M %e' -o "$WORK/prep_time.log" \
+run "brickwall-prep $BIG" /usr/bin/time -f '%M %e %U %S' -o "$WORK/prep_time.log" \
   "$PREP" --synthetic "ramp:$BIG" --brick $BRICK --mem $MEM --shards 4 -o "$WORK/big.store" --quiet > "$WORK/prep.log"
 t1=$(now)
 prep_s=$(secs "$t0" "$t1")
 prep_rss=$(awk '{ printf "%.1f", $1 / 1024 }' "$WORK/prep_time.log")
+prep_cpu=$(awk '{ printf "%.1f", $3 + $4 }' "$WORK/prep_time.log")     # user + system
 store_bytes=$(du -sb "$WORK/big.store" | cut -f1)
 levels=$("$INFO" "$WORK/big.store" | awk '/^levels/ { print $2 }')
 run "brickwall-prep $SMALL" "$PREP" --synthetic "ramp:$SMALL" --brick $BRICK --spacing 8,8,8 -o "$WORK/small.store" --quiet > /dev/null
@@ -146,6 +150,7 @@ dd_s=$(secs "$t0" "$t1")
 rm -f "$WORK/dd.bin"
 
 # ---- CSV ----
+load_after=$(cut -d' ' -f1 /proc/loadavg)
 sh tools/csvcol.sh "$st" frame rank frame_s disk_bytes remote_bytes ram_hit_bytes device_hit_bytes bricks_fetched lod_coarsened peak_rss_mib > "$WORK/ranks.txt"
 ranks_out=$outdir/big_ranks.csv
 echo "frame,rank,frame_s,disk_bytes,remote_bytes,ram_hit_bytes,device_hit_bytes,bricks_fetched,lod_coarsened,peak_rss_mib" > "$ranks_out"
@@ -154,14 +159,14 @@ cat "$WORK/ranks.txt" >> "$ranks_out"
 summary=$(awk -F, '{ f = $1; if ($3 > t[f]) t[f] = $3; b[f] += $4 + $5; if ($10 > r) r = $10; if (f > n) n = f }
   END { printf "%.3f,%.3f,%.0f,%.0f,%.1f", t[0], t[n], b[0], b[n], r }' "$WORK/ranks.txt")
 out=$outdir/big.csv
-echo "dims,volume_bytes,ram_bytes,store_bytes,levels,shards,prep_mem,prep_s,prep_mb_s,prep_peak_rss_mib,dd_s,dd_mb_s,ratio,ranks,wall,cache,frames,render_s,first_frame_s,last_frame_s,first_fetched_bytes,last_fetched_bytes,max_peak_rss_mib,check_level,check_level_bytes,voxels_equal,images_equal" > "$out"
+echo "dims,volume_bytes,ram_bytes,store_bytes,levels,shards,prep_mem,prep_s,prep_mb_s,prep_cpu_s,prep_peak_rss_mib,dd_s,dd_mb_s,ratio,ranks,wall,cache,frames,render_s,first_frame_s,last_frame_s,first_fetched_bytes,last_fetched_bytes,max_peak_rss_mib,check_level,check_level_bytes,voxels_equal,images_equal,load_before,load_after" > "$out"
 awk -v d="$(echo $BIG | tr , x)" -v vb=$vbytes -v ram=$ram -v sb=$store_bytes -v l=$levels -v mem=$MEM -v ps=$prep_s \
-    -v pr=$prep_rss -v dds=$dd_s -v np=$NP -v w=$WALL -v c=$CACHE -v fr=$FRAMES -v rs=$render_s \
-    -v sum="$summary" -v cl=$BL -v clb=$level_bytes -v ve=$voxels_equal -v ie=$images_equal 'BEGIN {
+    -v pr=$prep_rss -v pc=$prep_cpu -v dds=$dd_s -v np=$NP -v w=$WALL -v c=$CACHE -v fr=$FRAMES -v rs=$render_s \
+    -v sum="$summary" -v cl=$BL -v clb=$level_bytes -v ve=$voxels_equal -v ie=$images_equal -v lb=$load_before -v la=$load_after 'BEGIN {
   split(sum, s, ",")
-  printf "%s,%.0f,%.0f,%.0f,%d,4,%s,%.3f,%.1f,%s,%.3f,%.1f,%.2f,%d,%s,%s,%d,%.3f,%s,%s,%s,%s,%s,%d,%.0f,%d,%d\n",
-    d, vb, ram, sb, l, mem, ps, vb / ps / 1e6, pr, dds, sb / dds / 1e6, dds / ps, np, w, c, fr, rs,
-    s[1], s[2], s[3], s[4], s[5], cl, clb, ve, ie }' | tee -a "$out"
+  printf "%s,%.0f,%.0f,%.0f,%d,4,%s,%.3f,%.1f,%s,%s,%.3f,%.1f,%.2f,%d,%s,%s,%d,%.3f,%s,%s,%s,%s,%s,%d,%.0f,%d,%d,%s,%s\n",
+    d, vb, ram, sb, l, mem, ps, vb / ps / 1e6, pc, pr, dds, sb / dds / 1e6, dds / ps, np, w, c, fr, rs,
+    s[1], s[2], s[3], s[4], s[5], cl, clb, ve, ie, lb, la }' | tee -a "$out"
 [ $voxels_equal = 1 ] || fail "level $BL of ramp:$BIG differs from level $L of ramp:$SMALL (brickwall-info --export, cmp)"
 [ $images_equal = 1 ] || fail "level $BL of ramp:$BIG draws differently from level $L of ramp:$SMALL (PNG tiles, cmp)"
 [ "${QUICK:-0}" = 1 ] && echo "big.sh: quick run, CSV in $outdir"

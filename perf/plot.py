@@ -26,7 +26,7 @@ by name.  Charts (PNG, into --out, default the results directory):
                       (equation 4.1 and the extended model)
 
 --tables prints the Markdown tables of perf/RESULTS.md (study.csv,
-model_rates.csv, model.csv) instead, so that they too come from the CSV.
+model_rates.csv, model.csv, big.csv, big_ranks.csv) instead, so that they too come from the CSV.
 
 A chart whose CSV is missing is skipped with a line saying so.  --check
 builds every chart from the committed CSVs into a temporary directory and
@@ -478,6 +478,48 @@ def tables(results):
                 else:
                     cells.append("--")
             print("| %s | %s | %s | %s |" % (k[0], k[1], k[2], " | ".join(cells)))
+        print()
+    except ChartError as e:
+        print("(%s)" % e)
+
+    try:
+        big = read_csv(results, "big.csv", ["dims", "volume_bytes", "ram_bytes", "store_bytes",
+                                            "prep_s", "prep_mb_s", "prep_cpu_s",
+                                            "prep_peak_rss_mib", "dd_s", "dd_mb_s", "ratio",
+                                            "first_frame_s", "last_frame_s",
+                                            "first_fetched_bytes", "last_fetched_bytes",
+                                            "max_peak_rss_mib", "voxels_equal", "images_equal",
+                                            "load_before", "load_after"])
+        print("### big.csv: larger than memory (perf/big.sh)\n")
+        print("| volume | GiB / RAM GiB | store GB | prep s (MB/s; CPU s) | dd s (MB/s) | "
+              "dd/prep | prep RSS MiB | frames s | fetched GB | rank RSS MiB | "
+              "level check | load |")
+        print("|---|---|---|---|---|---|---|---|---|---|---|---|")
+        for r in big:
+            print("| %s | %.0f / %.1f | %.1f | %s (%s; %s) | %s (%s) | %s | %s | %s, %s | "
+                  "%.2f, %.2f | %s | voxels %s, images %s | %s-%s |" % (
+                      r["dims"], num(r["volume_bytes"]) / 2**30, num(r["ram_bytes"]) / 2**30,
+                      num(r["store_bytes"]) / 1e9, fmt(r["prep_s"]), fmt(r["prep_mb_s"]),
+                      fmt(r["prep_cpu_s"]), fmt(r["dd_s"]), fmt(r["dd_mb_s"]), fmt(r["ratio"], 2),
+                      fmt(r["prep_peak_rss_mib"]), fmt(r["first_frame_s"]),
+                      fmt(r["last_frame_s"]), num(r["first_fetched_bytes"]) / 1e9,
+                      num(r["last_fetched_bytes"]) / 1e9, fmt(r["max_peak_rss_mib"]),
+                      "equal" if r["voxels_equal"] == "1" else "DIFFER",
+                      "equal" if r["images_equal"] == "1" else "DIFFER",
+                      r["load_before"], r["load_after"]))
+        print()
+        ranks = read_csv(results, "big_ranks.csv", ["frame", "rank", "frame_s", "disk_bytes",
+                                                    "remote_bytes", "bricks_fetched",
+                                                    "lod_coarsened", "peak_rss_mib"])
+        print("### big_ranks.csv: per frame and rank\n")
+        print("| frame | rank | frame s | disk MB | remote MB | bricks fetched | "
+              "coarsened | peak RSS MiB |")
+        print("|---|---|---|---|---|---|---|---|")
+        for r in ranks:
+            print("| %s | %s | %s | %.0f | %.0f | %s | %s | %s |" % (
+                r["frame"], r["rank"], fmt(r["frame_s"]), num(r["disk_bytes"]) / 1e6,
+                num(r["remote_bytes"]) / 1e6, r["bricks_fetched"], r["lod_coarsened"],
+                fmt(r["peak_rss_mib"])))
         print()
     except ChartError as e:
         print("(%s)" % e)

@@ -26,8 +26,9 @@
  *             40 u64 file bytes | 48 u64 bricks | 56 u32 0 | 60 u32 crc
  *
  * The index is validated field by field against the octree layout that its
- * own dims/spacing/brick imply, so a reader never trusts an offset or size it
- * has not checked.
+ * own dims/spacing/brick imply (under OCT_HALVE_NARROW, or OCT_HALVE_ALL for
+ * a store made before that rule, whichever its level table shows), so a
+ * reader never trusts an offset or size it has not checked.
  */
 #define _GNU_SOURCE
 #include "store.h"

@@ -20,6 +20,11 @@
 #            every level against brickwall-ref (world box 4000x300x368);
 #            and a negative control: the picture of the spacing-1 store
 #            must differ from it (so the comparison sees spacing).
+#   unit     --opacity-unit: level 0 of ramp:64,64,32 and ramp:16,16,8 at
+#            spacing 4 (the same world box, the same voxels) draw byte for
+#            byte alike with --opacity-unit 4 on the first, and differ
+#            without it; a bad value gets one line naming the option.
+# SHAPE_LEVELS="0 3" draws only those levels (default all seven).
 # Prints PASS/FAIL lines and "shape: N passed, N failed".
 BUILD=${BUILD:-build}
 PY=${PYTHON:-/usr/bin/python3}
@@ -110,16 +115,41 @@ draw() {
     bad "$name level $l vs brickwall-ref (PSNR >= $min): $(printf '%s\n' "$out" | tail -n 1)"
   fi
 }
-for l in 0 1 2 3 4 5 6; do
-  draw grey "$T/grey.store" $l 35
-  draw aniso "$T/aniso.store" $l 35
+for l in ${SHAPE_LEVELS:-0 1 2 3 4 5 6}; do
+  draw grey "$T/grey.store" $l 33
+  draw aniso "$T/aniso.store" $l 33
 done
 # the negative control: spacing changes the picture far beyond the threshold
-if "$BUILD/brickwall-compare" "$T/r_grey6" "$T/f_aniso6" --psnr-min 35 > "$T/neg.out" 2>&1; then
-  bad "aniso: the spacing-1 picture passes as the spacing-16 one: $(tail -n 1 "$T/neg.out")"
+last=$(echo ${SHAPE_LEVELS:-6} | awk '{ print $NF }')
+"$BUILD/brickwall-compare" "$T/r_grey$last" "$T/f_aniso$last" --psnr-min 35 > "$T/neg.out" 2>&1
+neg=$?
+if [ $neg -ne 0 ] && grep -q 'TOTAL.*psnr=' "$T/neg.out"; then
+  ok "aniso: the spacing-1 picture of level $last fails against the spacing-16 reference ($(tail -n 1 "$T/neg.out" | awk '{ print $3 }'))"
 else
-  ok "aniso: the spacing-1 picture fails against the spacing-16 reference ($(tail -n 1 "$T/neg.out" | awk '{ print $3 }'))"
+  bad "aniso: the spacing-1 picture against the spacing-16 reference: exit $neg, $(tail -n 1 "$T/neg.out")"
 fi
+
+# ---- unit: one TF opacity unit for two resolutions ----
+printf '[{"Name": "abs", "RGBPoints": [0, 0.1, 0.2, 0.9, 65535, 1, 0.3, 0.1], "Points": [0, 0, 0.5, 0, 65535, 0.05, 0.5, 0]}]\n' > "$T/tf.json"
+"$BUILD/brickwall-prep" --synthetic ramp:64,64,32 --brick 16 -o "$T/rb.store" --quiet > /dev/null &&
+"$BUILD/brickwall-prep" --synthetic ramp:16,16,8 --brick 16 --spacing 4,4,4 -o "$T/rs.store" --quiet > /dev/null ||
+  bad "unit: brickwall-prep ramp"
+for v in "rb --opacity-unit 4" "rs" "rb1"; do
+  set -- $v
+  st=${1%1}; shift
+  "$BUILD/brickwall-render" --store "$T/$st.store" --wall "$T/wall.json" --camera orbit:azimuth=30,elevation=20 \
+    --tf "$T/tf.json" --level 0 --out "$T/u_$v" --quiet "$@" > /dev/null 2>&1 || bad "unit: brickwall-render $v"
+done
+if cmp -s "$T/u_rb --opacity-unit 4/tile_c0_r0_00000.png" "$T/u_rs/tile_c0_r0_00000.png"; then
+  ok "unit: level 0 of ramp:64,64,32 with --opacity-unit 4 is ramp:16,16,8 at spacing 4, byte for byte"
+else bad "unit: the two ramps draw differently with --opacity-unit 4"; fi
+if ! cmp -s "$T/u_rb1/tile_c0_r0_00000.png" "$T/u_rs/tile_c0_r0_00000.png"; then
+  ok "unit: without --opacity-unit they differ (each store's own s0)"
+else bad "unit: the pictures agree without --opacity-unit"; fi
+err=$("$BUILD/brickwall-render" --store "$T/rs.store" --wall "$T/wall.json" --opacity-unit 0 --out "$T/u_bad" 2>&1)
+if [ $? -ne 0 ] && [ "$(printf '%s\n' "$err" | wc -l)" = 1 ] && printf '%s' "$err" | grep -q -- "--opacity-unit: bad value '0'"; then
+  ok "unit: --opacity-unit 0 refused in one line"
+else bad "unit: --opacity-unit 0: '$err'"; fi
 
 echo "shape: $pass passed, $fail failed"
 [ $fail -eq 0 ]

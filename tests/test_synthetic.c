@@ -61,7 +61,7 @@ static void test_parse_bad(void **state)
 {
     static const struct { const char *spec, *expect; } cases[] = {
         {"foo:12", "synthetic 'foo:12': unknown name 'foo' (gradient, "
-                   "marschner-lobb, demo)"},
+                   "marschner-lobb, demo, ramp)"},
         {"", "unknown name ''"},
         {"gradient", "missing size"},
         {"gradient:", "size '' is not an integer >= 1"},
@@ -173,7 +173,7 @@ static void test_voxel_matches_eval(void **state)
 {
     static const char *const specs[] = {
         "gradient:9,7,5", "marschner-lobb:9,7,5", "ml:1,1,1", "demo:9,7,5",
-        "demo:1,1,1", "gradient:3,3,1",
+        "demo:1,1,1", "gradient:3,3,1", "ramp:16,8,4", "ramp:9,7,5", "ramp:1,1,1",
     };
     (void)state;
     for (size_t n = 0; n < sizeof specs / sizeof specs[0]; n++) {
@@ -193,6 +193,53 @@ static void test_voxel_matches_eval(void **state)
                                  synth_voxel(&s, i, j, k), t * 65535.0);
                 }
     }
+}
+
+/* ---- ramp ---- */
+
+/* At power-of-two sizes every voxel is an exact integer, and each 2x2x2
+ * mean of ramp:2X,2Y,2Z is voxel (i,j,k) of ramp:X,Y,Z: what lets a coarse
+ * level of a big store equal a small store (perf/big.sh). */
+static void test_ramp_means(void **state)
+{
+    static const int64_t sizes[][3] = {{64, 32, 16}, {8, 8, 8}, {2, 4, 2}, {8192, 2, 16384}};
+    (void)state;
+    for (size_t n = 0; n < sizeof sizes / sizeof sizes[0]; n++) {
+        char fine[96], coarse[96];
+        const int64_t *d = sizes[n];
+        snprintf(fine, sizeof fine, "ramp:%lld,%lld,%lld", (long long)d[0],
+                 (long long)d[1], (long long)d[2]);
+        snprintf(coarse, sizeof coarse, "ramp:%lld,%lld,%lld", (long long)d[0] / 2,
+                 (long long)d[1] / 2, (long long)d[2] / 2);
+        struct synth f, c;
+        assert_int_equal(synth_parse(fine, &f), 0);
+        assert_int_equal(synth_parse(coarse, &c), 0);
+        int64_t step[3];
+        for (int a = 0; a < 3; a++)
+            step[a] = c.dims[a] > 64 ? c.dims[a] / 64 : 1;   /* sample big sizes */
+        for (int64_t k = 0; k < c.dims[2]; k += step[2])
+            for (int64_t j = 0; j < c.dims[1]; j += step[1])
+                for (int64_t i = 0; i < c.dims[0]; i += step[0]) {
+                    uint32_t sum = 0;
+                    for (int q = 0; q < 8; q++) {
+                        int64_t x = 2 * i + (q & 1), y = 2 * j + (q >> 1 & 1), z = 2 * k + (q >> 2);
+                        double p[3] = {(x + 0.5) / f.dims[0], (y + 0.5) / f.dims[1],
+                                       (z + 0.5) / f.dims[2]};
+                        double exact = 16384.0 * p[0] + 16384.0 * p[1] + 32768.0 * p[2];
+                        assert_true(exact == floor(exact));
+                        assert_int_equal(synth_voxel(&f, x, y, z), (uint16_t)exact);
+                        sum += synth_voxel(&f, x, y, z);
+                    }
+                    assert_int_equal(sum % 8, 0);
+                    assert_int_equal(sum / 8, synth_voxel(&c, i, j, k));
+                }
+    }
+    /* inside the centres the signal is the plane; outside, the edge value */
+    struct synth s;
+    assert_int_equal(synth_parse("ramp:4,4,4", &s), 0);
+    double p[3] = {0.3, 0.6, 0.45}, q[3] = {0.0, 1.0, 0.5};
+    assert_true(fabs(synth_eval(&s, p) - (16384 * 0.3 + 16384 * 0.6 + 32768 * 0.45)) < 1e-9);
+    assert_true(fabs(synth_eval(&s, q) - (16384 * 0.125 + 16384 * 0.875 + 32768 * 0.5)) < 1e-9);
 }
 
 /* ---- demo ---- */
@@ -237,6 +284,7 @@ static void test_vol_slices(void **state)
 {
     static const char *const specs[] = {
         "gradient:13,11,7", "marschner-lobb:13,11,7", "demo:13,11,7", "ml:1,1,1",
+        "ramp:13,11,7", "ramp:32,16,8",
     };
     (void)state;
     for (size_t n = 0; n < sizeof specs / sizeof specs[0]; n++) {
@@ -325,6 +373,7 @@ int main(void)
         cmocka_unit_test(test_gradient_eval),
         cmocka_unit_test(test_ml_values),
         cmocka_unit_test(test_voxel_matches_eval),
+        cmocka_unit_test(test_ramp_means),
         cmocka_unit_test(test_demo_scene),
         cmocka_unit_test(test_vol_slices),
         cmocka_unit_test(test_vol_synthetic_options),

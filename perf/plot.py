@@ -136,10 +136,17 @@ def chart_speed_accuracy(plt, results, out):
                 ax.annotate(par, (x, y), fontsize=6, color=line.get_color(),
                             xytext=(3, 2), textcoords="offset points")
         if sc == "demo":
+            # ParaView and brickwall's defaults timed in the same
+            # interleaved runs (perf/paraview.sh; brickwall's time there
+            # includes its PNG write, ParaView's is Render() alone)
             for r in pv:
                 if r["tool"] == "paraview":
                     ax.plot([num(r["frame_s_median"])], [num(r["psnr_vs_ref"])],
                             "k*", markersize=11, label="ParaView 5.11 (Smart mapper)")
+                elif r["tool"] == "brickwall":
+                    ax.plot([num(r["frame_s_median"])], [num(r["psnr_vs_ref"])],
+                            "k*", markersize=11, fillstyle="none",
+                            label="brickwall default, same runs (with PNG write)")
         ax.set_xscale("log")
         ax.set_xlabel("frame time less file writing, s (median of 3 warm frames)")
         ax.set_ylabel("PSNR against brickwall-ref, dB")

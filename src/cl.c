@@ -634,15 +634,16 @@ int bwcl_tile_begin(struct bwcl *cl, int w, int h)
 void bwcl_set_frame(bw_brick_params *p, const struct bwcl_camera *c,
                     const double origin[3], const double voxel[3], double dz)
 {
-    /* The reference: the owner box's centre, its eye-space depth and the
-     * canvas pixel centre nearest its projection (the canvas centre when
-     * it lies behind the eye).  It depends on nothing but the brick and the
-     * view, so every tile and rank drawing the brick gets the same frame,
-     * and the same bits (ci, cj are exact: canvas points are integers plus
-     * halves, or multiples of a pixel step). */
+    /* The reference: the centre of the brick's voxel grid, its eye-space
+     * depth and the canvas pixel centre nearest its projection (the canvas
+     * centre when it lies behind the eye).  It depends on nothing but the
+     * brick's voxels and the view -- not the tile, the rank, a clip box or
+     * a LOD region -- so every launch drawing the brick's voxels gets the
+     * same frame and the same bits (ci, cj are exact: canvas points are
+     * integers plus halves, or multiples of a pixel step). */
     double rel[3], z = 0, xr = 0, yr = 0, dd = 0;
     for (int a = 0; a < 3; a++) {
-        rel[a] = 0.5 * ((double)p->owner_lo[a] + (double)p->owner_hi[a]) - c->eye[a];
+        rel[a] = origin[a] + 0.5 * (double)(p->dims[a] - 1) * voxel[a] - c->eye[a];
         z += rel[a] * c->dir[a];
         xr += rel[a] * c->right[a];
         yr += rel[a] * c->up[a];

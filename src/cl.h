@@ -47,10 +47,10 @@ struct bwcl_camera {
  * in double from camera c, the brick's voxel grid (origin = the centre of
  * its voxel 0, voxel = voxel size per axis, world units) and the sample
  * step dz of its lattice; the reference ray is the canvas pixel nearest
- * the projection of the centre of p's owner box (owner_lo/hi must be set),
- * the reference depth the lattice sample before that centre's depth.  It
- * depends on the brick and the view only, so every tile, rectangle and rank
- * gets the same frame for a brick.  Every launch needs it (bwcl_draw
+ * the projection of the centre of the brick's voxel grid (p's dims must be
+ * set), the reference depth the lattice sample before that centre's depth.
+ * It depends on the brick's voxels and the view only, so every tile,
+ * rectangle, rank, clip box and LOD region gets the same frame for them.  Every launch needs it (bwcl_draw
  * refuses a frame that was not set).  Pure arithmetic: no device, no
  * failure. */
 void bwcl_set_frame(bw_brick_params *p, const struct bwcl_camera *c,

@@ -150,21 +150,23 @@ test: all test-deps
 run: all
 	@NP=$(NP) HOSTFILE=$(HOSTFILE) BUILD=$(BUILD) sh tools/demo.sh
 
-# Every charted benchmark (CSV under perf/results/; perf/render.sh runs
-# perf/paraview.sh when pvbatch exists), then the charts.  Each script also
+# Every charted benchmark (CSV under perf/results/; perf/study.sh runs
+# perf/paraview.sh for ParaView's point on the speed/accuracy chart when
+# pvbatch exists; render.sh's 1 MP ParaView table runs by name), then the
+# charts.  Each script also
 # runs alone, and with QUICK=1 in seconds (tests/perf_quick.sh).  The long
 # ones (perf/big.sh, perf/soak.sh, perf/outofcore.sh) run by name only.
-# Each goes through perf/timed.sh: perf/results/perf_times.csv keeps how
+# Each goes through tools/timed.sh: perf/results/perf_times.csv keeps how
 # long it took (the whole must stay under 30 minutes on the 2-core VM).
 perf: all perf-deps $(BUILD)/perf/raymarch $(BUILD)/perf/model_probe $(BUILD)/perf/mpi_bw
 	rm -f perf/results/perf_times.csv
-	BUILD=$(BUILD) sh perf/timed.sh prep sh perf/prep.sh
-	BUILD=$(BUILD) sh perf/timed.sh render sh perf/render.sh
-	BUILD=$(BUILD) sh perf/timed.sh scale sh perf/scale.sh
-	BUILD=$(BUILD) sh perf/timed.sh lod sh perf/lod.sh
-	BUILD=$(BUILD) sh perf/timed.sh study sh perf/study.sh
-	BUILD=$(BUILD) sh perf/timed.sh model sh perf/model.sh
-	sh perf/timed.sh plot /usr/bin/python3 perf/plot.py
+	BUILD=$(BUILD) sh tools/timed.sh prep sh perf/prep.sh
+	BUILD=$(BUILD) RENDER_PARAVIEW=0 sh tools/timed.sh render sh perf/render.sh
+	BUILD=$(BUILD) sh tools/timed.sh scale sh perf/scale.sh
+	BUILD=$(BUILD) sh tools/timed.sh lod sh perf/lod.sh
+	BUILD=$(BUILD) sh tools/timed.sh study sh perf/study.sh
+	BUILD=$(BUILD) sh tools/timed.sh model sh perf/model.sh
+	sh tools/timed.sh plot /usr/bin/python3 perf/plot.py
 
 # Fuzzing (tests/fuzz/): one libFuzzer harness per parser, built by clang
 # under ASan+UBSan from the parsers' own sources (not the gcc library), into

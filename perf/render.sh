@@ -6,9 +6,10 @@
 # deps: optional pvbatch -- probed; without it the comparison is skipped
 #
 # Volumes RENDER_SIZES (default "256 512") of the 16-bit demo scene, images
-# RENDER_IMAGES (default "512 1024": 0.26 and 1 MP, square; 2048 adds
-# 40-50 s a frame with image bricks), bricks
-# RENDER_BRICKS (default "32 64 128"), device bricks buffer and image.  Each
+# RENDER_IMAGES (default "512 1024": 0.26 and 1 MP, square), bricks
+# RENDER_BRICKS (default "32 64 128"), device bricks buffer and image (image
+# bricks only up to RENDER_IMAGE_MAX_PX, default 512: PoCL emulates images,
+# 70-90 s a frame at 512^3 and 1024^2 under load).  Each
 # run renders frames 1 and 2 of a 1-degree orbit (frame 0 is the warm-up:
 # PoCL's first launch compiles) with early termination and empty-space
 # skipping off, so the samples taken equal the probe's count for the same
@@ -29,6 +30,7 @@ else
   IMAGES=${RENDER_IMAGES:-512 1024}
   BRICKS=${RENDER_BRICKS:-32 64 128}
   MODES=${RENDER_MODES:-buffer image}
+  IMGMAX=${RENDER_IMAGE_MAX_PX:-512}
   WORK=${RENDER_WORK:-/tmp/brickwall-perf-render}
   outdir=perf/results
 fi
@@ -49,6 +51,7 @@ for n in $SIZES; do
     samples=$(( ($1 + $3) / 2 )); probe=$(med2 "$2" "$4")
     for b in $BRICKS; do
       for mode in $MODES; do
+        [ "$mode" = image ] && [ "$px" -gt "${IMGMAX:-$px}" ] && continue
         st="$WORK/stats.csv"
         "$BUILD/brickwall-render" --store "$WORK/demo${n}_b$b" --wall "$WORK/wall$px.json" --camera $CAM \
           --tf rainbow --frames 360 --max-frames 3 --ert 1 --no-empty-skip --device-bricks $mode \

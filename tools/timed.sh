@@ -1,5 +1,5 @@
 #!/bin/sh
-# perf/timed.sh NAME CMD... - runs one benchmark of make perf and records
+# tools/timed.sh NAME CMD... - runs one benchmark of make perf and records
 # how long it took: prints "perf: NAME took S s (load average L0 -> L1)"
 # and appends NAME,seconds,load_start,load_end,started_utc to
 # perf/results/perf_times.csv (PERF_TIMES overrides the file), so that the

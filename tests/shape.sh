@@ -10,8 +10,8 @@
 #            at every level: the thin axis multiplies neither), each level's
 #            dims and bytes, index.bwi exactly 160 + 64 a level + 72 a brick
 #            + its JSON (33944 bytes of tables), the finest voxels equal to
-#            the input, --verify clean.  Colour is not drawn yet (no
-#            --opacity-from), so the pictures below are grey.
+#            the input, --verify clean; levels 0, 3 and 6 drawn with
+#            --opacity-from luminance against brickwall-ref.
 #   grey     demo:4000,300,23 (spacing 1): the same levels; each level L
 #            drawn with --level L against brickwall-ref --level L.
 #   aniso    demo:4000,300,23 at spacing 1,1,16 (slices 16x thicker): z is
@@ -71,7 +71,7 @@ if "$BUILD/brickwall-prep" "$T/rgb" -o "$T/rgb.store" --quiet > /dev/null 2> "$T
 else
   bad "rgb: brickwall-prep: $(head -n 1 "$T/rgb.err")"
 fi
-rm -rf "$T/rgb" "$T/rgb.raw" "$T/rgb.exp" "$T/rgb.store"
+rm -rf "$T/rgb" "$T/rgb.raw" "$T/rgb.exp"
 
 # ---- grey and aniso: the same shape drawn at every level ----
 # One 320x72 tile looking down at 60 degrees; distance 0.7 diagonals, so the
@@ -98,16 +98,16 @@ check_levels aniso "$T/aniso.store" "0 63x5x6 1x1x1 1 3780
 5 2000x150x23 32x3x1 96 14200752
 6 4000x300x23 64x5x1 320 56816992"
 
-# draw NAME STORE LEVEL: brickwall-render and brickwall-ref of that level,
-# compared; PSNR at least MIN dB
+# draw NAME STORE LEVEL MIN [OPTION...]: brickwall-render and brickwall-ref
+# of that level (with the same options), compared; PSNR at least MIN dB
 draw() {
-  name=$1; store=$2; l=$3; min=$4
+  name=$1; store=$2; l=$3; min=$4; shift 4
   "$BUILD/brickwall-render" --store "$store" --wall "$T/wall.json" --camera $CAM --tf ct-bone \
-    --level "$l" --sampling 2 --exr --out "$T/r_$name$l" --quiet > "$T/r.log" 2>&1 ||
+    --level "$l" --sampling 2 --exr --out "$T/r_$name$l" --quiet "$@" > "$T/r.log" 2>&1 ||
     { bad "$name level $l: brickwall-render: $(tail -n 1 "$T/r.log")"; return; }
   rm -f "$T/r_$name$l"/*.png
   "$BUILD/brickwall-ref" --store "$store" --level "$l" --wall "$T/wall.json" --camera $CAM --tf ct-bone \
-    --step-fraction 0.25 --out "$T/f_$name$l" > "$T/f.log" 2>&1 ||
+    --step-fraction 0.25 --out "$T/f_$name$l" "$@" > "$T/f.log" 2>&1 ||
     { bad "$name level $l: brickwall-ref: $(tail -n 1 "$T/f.log")"; return; }
   if out=$("$BUILD/brickwall-compare" "$T/r_$name$l" "$T/f_$name$l" --psnr-min "$min" 2>&1); then
     ok "$name level $l vs brickwall-ref: $(printf '%s\n' "$out" | tail -n 1 | awk '{ print $3, $4 }')"
@@ -119,6 +119,14 @@ for l in ${SHAPE_LEVELS:-0 1 2 3 4 5 6}; do
   draw grey "$T/grey.store" $l 33
   draw aniso "$T/aniso.store" $l 33
 done
+# the RGB stack: colour from the data, opacity from the TF over luminance;
+# floors 3 dB under the measured 28.9, 35.6, 44.4 dB (the noise's coarse
+# levels lose most at the slab's silhouette: a few edge pixels off by up to 1)
+for l in ${SHAPE_RGB_LEVELS:-0 3 6}; do
+  case $l in 0|1|2) min=26 ;; 3|4|5) min=32 ;; *) min=41 ;; esac
+  draw rgb "$T/rgb.store" $l $min --opacity-from luminance
+done
+rm -rf "$T/rgb.store"
 # the negative control: spacing changes the picture far beyond the threshold
 last=$(echo ${SHAPE_LEVELS:-6} | awk '{ print $NF }')
 "$BUILD/brickwall-compare" "$T/r_grey$last" "$T/f_aniso$last" --psnr-min 35 > "$T/neg.out" 2>&1

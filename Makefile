@@ -73,7 +73,7 @@ TESTS    := $(TEST_SRC:tests/%.c=$(BUILD)/tests/%) $(patsubst tests/%.c,$(BUILD)
 
 .PHONY: all deps test-deps perf-deps run test perf fuzz clean
 .SECONDARY:
-all: deps $(TOOLS) $(TESTS)
+all: deps $(TOOLS) $(TESTS) $(BUILD)/tests/malloc_count.so
 
 # Checks the system packages; as root installs what is missing.
 deps:
@@ -137,6 +137,11 @@ $(BUILD)/perf/mpi_bw: perf/mpi_bw.c $(BUILD)/obj/src/dist.o $(LIB) | deps
 $(BUILD)/tests/mpi_%: tests/mpi_%.c $(BUILD)/obj/src/dist.o $(LIB) | deps
 	@mkdir -p $(dir $@)
 	$(CC) $(CFLAGS) $(MPI_CFLAGS) $< $(BUILD)/obj/src/dist.o $(LIB) -o $@ $(LDLIBS) $(MPI_LIBS)
+
+# The allocation counter tests/steady_alloc.sh preloads.
+$(BUILD)/tests/malloc_count.so: tests/lib/malloc_count.c | deps
+	@mkdir -p $(dir $@)
+	$(CC) -std=c11 -O2 -g $(WARN) -shared -fPIC $< -o $@ -ldl
 
 $(BUILD)/tests/%: tests/%.c $(LIB) | deps
 	@mkdir -p $(dir $@)

@@ -50,19 +50,21 @@ for f in "$T/def"/*; do cmp -s "$f" "$T/post/$(basename "$f")" || same=0; done
   bad "--classify post differs from the default"
 psnr() { "$BUILD/brickwall-compare" "$1" "$2" | tail -1 | sed 's/.*psnr=\([^ ]*\).*/\1/'; }
 rm -f "$T"/*/*.png
-p=$(psnr "$T/pre" "$T/post"); awk -v p="$p" 'BEGIN { exit !(p > 15 && p < 60) }' &&
+# bands 3 dB either side of what they measure (33.2, 29.1, 49.1 dB; 70.5
+# for the smaller table; against the reference pre 45.9, post 33.2 dB)
+p=$(psnr "$T/pre" "$T/post"); awk -v p="$p" 'BEGIN { exit !(p > 30.2 && p < 36.2) }' &&
   ok "pre differs from post ($p dB)" || bad "pre vs post: $p dB"
-p=$(psnr "$T/jit" "$T/post"); awk -v p="$p" 'BEGIN { exit !(p > 15 && p < 60) }' &&
+p=$(psnr "$T/jit" "$T/post"); awk -v p="$p" 'BEGIN { exit !(p > 26.1 && p < 32.1) }' &&
   ok "jitter differs from post ($p dB)" || bad "jitter vs post: $p dB"
-p=$(psnr "$T/both" "$T/pre"); awk -v p="$p" 'BEGIN { exit !(p > 15 && p < 60) }' &&
+p=$(psnr "$T/both" "$T/pre"); awk -v p="$p" 'BEGIN { exit !(p > 46.1 && p < 52.1) }' &&
   ok "pre + jitter differs from pre ($p dB)" || bad "pre + jitter vs pre: $p dB"
-p=$(psnr "$T/pre256" "$T/pre"); awk -v p="$p" 'BEGIN { exit !(p > 45) }' &&
-  ok "pre:256 within 45 dB of pre's 512 table ($p dB)" || bad "pre:256 vs pre: $p dB"
+p=$(psnr "$T/pre256" "$T/pre"); awk -v p="$p" 'BEGIN { exit !(p > 67.5) }' &&
+  ok "pre:256 within 67.5 dB of pre's 512 table ($p dB)" || bad "pre:256 vs pre: $p dB"
 
 "$BUILD/brickwall-ref" --store "$T/ml" --wall "$W" --camera $CAM --tf rainbow --out "$T/ref" > /dev/null 2>&1 ||
   bad "brickwall-ref"
 pp=$(psnr "$T/post" "$T/ref"); pr=$(psnr "$T/pre" "$T/ref")
-awk -v a="$pp" -v b="$pr" 'BEGIN { exit !(b > a + 5) }' &&
+awk -v a="$pp" -v b="$pr" 'BEGIN { exit !(b > 42.9 && a > 30.2 && b > a + 9.6) }' &&
   ok "against brickwall-ref at sampling 1: pre $pr dB, post $pp dB" ||
   bad "against brickwall-ref: pre $pr dB, post $pp dB (want pre 5 dB closer)"
 

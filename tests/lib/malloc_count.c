@@ -1,7 +1,7 @@
 /*
  * malloc_count.c - an LD_PRELOAD library that counts allocations (for
- * tests/steady_alloc.sh and perf/soak.sh's check that a steady-state
- * frame allocates nothing).
+ * tests/steady_alloc.sh's check that a steady-state frame allocates no
+ * brick memory).
  *
  * malloc, calloc, realloc and aligned allocations are counted and passed
  * on to glibc's own (__libc_*).  A call is "ours" when its return address
@@ -15,7 +15,9 @@
  *   exe PATH
  *   total N       every counted call
  *   ours N        calls from the executable
+ *   ours_big N    of those, calls of 64 KiB or more
  *   big N         calls of 64 KiB or more, anywhere
+ *   big_log2 K N  of those, N of 2^K to 2^(K+1) - 1 bytes
  *   site 0xOFF N  per call site in the executable (OFF from its load
  *                 address: addr2line -e PATH -f OFF names it)
  * Comparing two runs that differ only in the frame count gives what the
@@ -38,7 +40,7 @@ void *__libc_calloc(size_t k, size_t n);
 void *__libc_realloc(void *p, size_t n);
 void *__libc_memalign(size_t a, size_t n);
 
-static atomic_ulong total, ours, big;
+static atomic_ulong total, ours, big, ours_big, big_log2[48];
 static uintptr_t exe_lo, exe_hi, exe_base;
 static char exe_path[4096];
 static _Atomic uintptr_t site_addr[NSITES];
@@ -76,11 +78,18 @@ __attribute__((constructor)) static void start(void)
 static void count(uintptr_t caller, size_t n)
 {
     atomic_fetch_add(&total, 1);
-    if (n >= MALLOC_COUNT_BIG)
+    if (n >= MALLOC_COUNT_BIG) {
         atomic_fetch_add(&big, 1);
+        int k = 0;
+        while (k < 47 && ((size_t)2 << k) <= n)
+            k++;
+        atomic_fetch_add(&big_log2[k], 1);
+    }
     if (caller < exe_lo || caller >= exe_hi)
         return;
     atomic_fetch_add(&ours, 1);
+    if (n >= MALLOC_COUNT_BIG)
+        atomic_fetch_add(&ours_big, 1);
     size_t h = (size_t)((caller * 0x9e3779b97f4a7c15u) >> 52) % NSITES;
     for (size_t k = 0; k < NSITES; k++, h = (h + 1) % NSITES) {
         uintptr_t cur = atomic_load(&site_addr[h]);
@@ -143,8 +152,11 @@ __attribute__((destructor)) static void report(void)
     FILE *f = fopen(path, "w");
     if (!f)
         return;
-    fprintf(f, "exe %s\ntotal %lu\nours %lu\nbig %lu\n", exe_path, atomic_load(&total),
-            atomic_load(&ours), atomic_load(&big));
+    fprintf(f, "exe %s\ntotal %lu\nours %lu\nours_big %lu\nbig %lu\n", exe_path,
+            atomic_load(&total), atomic_load(&ours), atomic_load(&ours_big), atomic_load(&big));
+    for (int k = 0; k < 48; k++)
+        if (atomic_load(&big_log2[k]))
+            fprintf(f, "big_log2 %d %lu\n", k, atomic_load(&big_log2[k]));
     for (size_t i = 0; i < NSITES; i++)
         if (atomic_load(&site_addr[i]))
             fprintf(f, "site 0x%lx %lu\n", (unsigned long)(site_addr[i] - exe_base),

@@ -13,7 +13,8 @@
 #      of frames 100-119, at most 1%.  Budget: a rank's base (its highest anon RSS
 #      over 3 frames of the root brick alone, --level 0: PoCL, MPI, images,
 #      tables) plus the RAM and device budgets (PoCL's device memory is
-#      host memory) bounds every sample after frame 0.
+#      host memory) and the caches' uncharged overhead (below) bounds every
+#      sample after frame 0.
 #   2. 50 frames of the same on 2 ranks under LeakSanitizer (the renderer
 #      built with SANITIZE=address into SAN_BUILD_DIR/san, made here when
 #      missing), full stacks (fast_unwind_on_malloc=0, Open MPI's modules
@@ -35,13 +36,21 @@
 # budget); perf/results/soak_lsan.csv, the LeakSanitizer run.  Exits 1 when
 # growth, budget or leak check fails.
 #
-# History: with glibc's heap the RSS rose 4-10% in high-water steps over the
-# 1000 frames (freed bricks fragment it; flat only after ~frame 500), while
-# the same run with every allocation of 64 KiB or more mmapped
-# (MALLOC_MMAP_THRESHOLD_=65536) showed no trend: fragmentation, not a leak
-# (the CSVs of commit 21bb138).  brickwall-render now sets that threshold
-# itself (mallopt), at a cost in frame time (mmap, munmap and page zeroing
-# per brick).
+# History: the RSS used to rise 4-10% over the 1000 frames (flat only after
+# ~frame 500; the CSVs of commit 21bb138).  Two causes, both fixed: every
+# brick loaded or uploaded was a brick-sized malloc/free (the caches now
+# keep and reuse their blocks: tests/steady_alloc.sh), and a block that
+# served a small edge brick first had pages that only a later full brick
+# touched, so resident memory kept creeping towards what was allocated (the
+# caches now touch a block whole when they make it).  Mmapping brick-sized
+# allocations (tried in 6162f4b, reverted) only hid the first and doubled
+# frame time.
+#
+# Overhead beyond the budgets: what the caches hold per brick and do not
+# charge (the RAM entry's header, the device entry, the driver's memory
+# object, alignment), at most PER_BRICK_KIB (2 KiB; measured about 1) per
+# brick that fits a budget, and the LOD cut's per-brick state: the judged
+# limit is base + budgets + (RAM + device budget) / brick bytes x 2 KiB.
 # Stats columns are read by name (tools/csvcol.sh).
 BUILD=${BUILD:-build}
 SAN_BUILD_DIR=${SAN_BUILD_DIR:-build}
@@ -78,6 +87,8 @@ mib() {
   esac
 }
 budget=$(( $(mib "$RAM") + $(mib "$DEV") ))
+# bricks of 32^3 16-bit voxels: 64 KiB; 2 KiB of uncharged overhead each
+over=$(awk -v b="$budget" 'BEGIN { printf "%.1f", b * 1024 / 64 * 2 / 1024 }')
 
 # render NP FRAMES STATS BIN ARGS...: the orbit on NP ranks
 render() {
@@ -115,7 +126,7 @@ judge() {
   for r in $(awk -F, 'NR > 1 { print $2 }' "$2" | sort -un); do
     base=$(sh tools/csvcol.sh "$WORK/base.csv" rank anon_rss_peak_mib |
       awk -F, -v r="$r" '$1 == r && $2 > m { m = $2 } END { print m + 0 }')
-    line=$(awk -F, -v r="$r" -v f="$FRAMES" -v base="$base" -v budget="$budget" -v label="$1" '
+    line=$(awk -F, -v r="$r" -v f="$FRAMES" -v base="$base" -v budget="$budget" -v over="$over" -v label="$1" '
       function median(a, n,   i, j, t) {
         for (i = 2; i <= n; i++) for (j = i; j > 1 && a[j - 1] > a[j]; j--) { t = a[j]; a[j] = a[j - 1]; a[j - 1] = t }
         return n % 2 ? a[(n + 1) / 2] : (a[n / 2] + a[n / 2 + 1]) / 2
@@ -130,7 +141,7 @@ judge() {
       END {
         a = median(early, ne); b = median(late, nl)
         g = 100 * (b - a) / a
-        lim = base + budget
+        lim = base + budget + over
         ok = (g <= 1 && pk <= lim) ? "yes" : "no"
         printf "%s,%d,%.3f,%.1f,%.1f,%.1f,%.2f,%.1f,%.1f,%d,%.1f,%s\n", label, r, fs / nf, base, a, b, g, mx, pk, budget, lim, ok
       }' "$2")

@@ -96,6 +96,7 @@ struct bwcl {
     enum bw_type voxel;
     int images, is_cpu;
     cl_bool unified;            /* CL_DEVICE_HOST_UNIFIED_MEMORY */
+    size_t host_align;          /* CL_DEVICE_MEM_BASE_ADDR_ALIGN, in bytes */
     char name[256];
     size_t img_max[3];          /* CL_DEVICE_IMAGE3D_MAX_WIDTH/HEIGHT/DEPTH */
     size_t local[2];
@@ -286,6 +287,14 @@ static int query_device(struct bwcl *cl, cl_bool *img_support)
                           &cl->unified, NULL);
     if (err != CL_SUCCESS)
         return cl_fail("clGetDeviceInfo", "CL_DEVICE_HOST_UNIFIED_MEMORY", err);
+    cl_uint align_bits = 0;
+    err = clGetDeviceInfo(cl->device, CL_DEVICE_MEM_BASE_ADDR_ALIGN, sizeof align_bits,
+                          &align_bits, NULL);
+    if (err != CL_SUCCESS)
+        return cl_fail("clGetDeviceInfo", "CL_DEVICE_MEM_BASE_ADDR_ALIGN", err);
+    cl->host_align = align_bits / 8;
+    if (cl->host_align < sizeof(void *) || (cl->host_align & (cl->host_align - 1)))
+        cl->host_align = 4096;   /* a page serves every device */
     err = clGetDeviceInfo(cl->device, CL_DEVICE_IMAGE_SUPPORT,
                           sizeof *img_support, img_support, NULL);
     if (err != CL_SUCCESS)
@@ -872,6 +881,11 @@ size_t bwcl__brick_host_bytes(const struct bwcl *cl, const int32_t dims[3])
     for (int a = 0; a < 3; a++)
         v *= dims[a] > 0 ? (size_t)dims[a] : 0;
     return v + BWCL_BRICK_PAD;
+}
+
+size_t bwcl__host_align(const struct bwcl *cl)
+{
+    return cl->host_align;
 }
 
 int bwcl__brick_in_host(const struct bwcl *cl)

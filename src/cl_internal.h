@@ -48,12 +48,14 @@ size_t bwcl__voxel_bytes(const struct bwcl *cl);
 
 /* Bytes of host block a buffer brick of dims voxels is made from
  * (payload + BWCL_BRICK_PAD, see bwcl__brick_upload); 0 with image bricks,
- * which take none.  Blocks must be aligned to BWCL_HOST_ALIGN. */
+ * which take none.  Blocks must be aligned to bwcl__host_align() bytes
+ * (the device's CL_DEVICE_MEM_BASE_ADDR_ALIGN: on a less aligned block the
+ * driver may keep a copy). */
 size_t bwcl__brick_host_bytes(const struct bwcl *cl, const int32_t dims[3]);
+size_t bwcl__host_align(const struct bwcl *cl);
 /* 1 when buffer bricks live in their host blocks (a device sharing host
  * memory, buffer bricks): the block is then the brick's device memory. */
 int bwcl__brick_in_host(const struct bwcl *cl);
-#define BWCL_HOST_ALIGN 4096
 
 /* Creates b's memory object from payload (dims voxels), copying it, so the
  * caller may free payload on return.  Buffer bricks are copied (payload and

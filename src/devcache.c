@@ -190,15 +190,19 @@ static int free_spare(struct devcache *c)
     return 1;
 }
 
-/* A new entry with a host block of block_bytes (none for 0); NULL. */
-static struct entry *new_entry(size_t block_bytes)
+/* A new entry with a host block of block_bytes (none for 0) aligned to
+ * align; NULL. */
+static struct entry *new_entry(size_t block_bytes, size_t align)
 {
     struct entry *e = calloc(1, sizeof *e);
     if (e && block_bytes > 0) {
-        if (posix_memalign(&e->block, BWCL_HOST_ALIGN, block_bytes) != 0) {
+        if (posix_memalign(&e->block, align, block_bytes) != 0) {
             free(e);
             return NULL;
         }
+        /* touched whole now, not page by page as larger bricks come (the
+         * resident memory would creep up for as long as the run lasts) */
+        memset(e->block, 0, block_bytes);
         e->block_bytes = block_bytes;
     }
     return e;
@@ -358,7 +362,7 @@ int devcache_get(struct devcache *c, int64_t id, const int32_t dims[3],
         free_entry(e);
         e = NULL;
     }
-    if (!e && !(e = new_entry(block_bytes)))
+    if (!e && !(e = new_entry(block_bytes, bwcl__host_align(c->cl))))
         return bw_error(BW_ENOMEM, "devcache_get: no memory for brick %lld (%zu bytes)",
                         (long long)id, block_bytes);
     void *host = e->block;

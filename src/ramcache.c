@@ -46,6 +46,7 @@
 #include <assert.h>
 #include <stdalign.h>
 #include <stdlib.h>
+#include <string.h>
 
 #define MIN_BUCKETS 64
 
@@ -308,10 +309,16 @@ void *ramcache_alloc(struct ramcache *c, int64_t id, size_t size)
         unlink_spare(c, entry_of(v));
         c->evictions++;
     }
-    if (e == NULL && (e = malloc(RAMCACHE_ENTRY_OVERHEAD + size)) == NULL) {
-        bw_error(BW_ENOMEM, "ramcache: brick %lld: no memory for %zu bytes",
-                 (long long)id, size);
-        return NULL;
+    if (e == NULL) {
+        if ((e = malloc(RAMCACHE_ENTRY_OVERHEAD + size)) == NULL) {
+            bw_error(BW_ENOMEM, "ramcache: brick %lld: no memory for %zu bytes",
+                     (long long)id, size);
+            return NULL;
+        }
+        /* Touched whole now: a block serves bricks of every size, and pages
+         * first written by a later, larger brick would make the resident
+         * memory creep up for as long as the run lasts. */
+        memset(payload(e), 0, size);
     }
     return insert(c, e, id, size);
 }

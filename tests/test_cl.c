@@ -621,7 +621,7 @@ static void kernel_vs_host(enum bw_type ty, int B)
     double d = max_diff(g, h, (size_t)TW * TH * 4);
     print_message("kernel vs host (%s, B=%d, %d bricks): max |diff| %.3g\n",
                   bw_type_name(ty), B, s.n, d);
-    assert_true(d <= 1e-4);
+    assert_true(d <= 3e-5);   /* measured 3.2e-6 at most */
     /* The view must really show the volume, not all-empty or all-opaque. */
     assert_true(frac_alpha_above(h, (size_t)TW * TH, 0.05f) > 0.3);
     assert_true(frac_alpha_above(h, (size_t)TW * TH, 0.97f) < 0.9);
@@ -772,7 +772,9 @@ static void test_image_equals_buffer(void **state)
         double d = max_diff(a, b, (size_t)TW * TH * 4);
         print_message("image vs buffer (%s): max |diff| %.3g\n",
                       bw_type_name(ty), d);
-        assert_true(d <= 2e-3);
+        /* measured 6.9e-7 on PoCL (both in float); a GPU's 8-bit texture
+         * weights are tools/gpu_check.sh's business */
+        assert_true(d <= 6e-6);
         assert_true(frac_alpha_above(b, (size_t)TW * TH, 0.05f) > 0.3);
         free(a);
         free(b);
@@ -841,8 +843,8 @@ static void test_packet_kernel(void **state)
         print_message("packet vs one-pixel kernel (%s): max |diff| %.3g, "
                       "vs host %.3g\n", bw_type_name(ty), d,
                       max_diff(pk, h, (size_t)TW * TH * 4));
-        assert_true(d <= 1e-5);
-        assert_true(max_diff(pk, h, (size_t)TW * TH * 4) <= 1e-4);
+        assert_true(d <= 1.5e-6);   /* measured 1.8e-7 */
+        assert_true(max_diff(pk, h, (size_t)TW * TH * 4) <= 3e-5);   /* 3.2e-6 */
         assert_true(frac_alpha_above(pk, (size_t)TW * TH, 0.05f) > 0.3);
         for (int k = 0; k < nvar; k++) {
             if (var[k].ty != ty)
@@ -965,7 +967,7 @@ static void test_thin_volumes(void **state)
                           (long long)dims[k][0], (long long)dims[k][1],
                           (long long)dims[k][2], bw_type_name(ty), s.n, d,
                           100.0 * hit);
-            assert_true(d <= 1e-4);
+            assert_true(d <= 3e-5);   /* measured 3.1e-6 at most */
             assert_true(hit > 0.004);   /* the column: about 20 pixels */
             free(g);
             free(h);
@@ -1287,7 +1289,7 @@ static void test_axis_ray_on_face(void **state)
     double d = max_diff(mono, brk, 9 * 9 * 4);
     print_message("axis ray on a brick edge: bricked vs mono %.3g, centre "
                   "alpha %.4f\n", d, mono[4 * (4 * 9 + 4) + 3]);
-    assert_true(d <= 1e-5);
+    assert_true(d <= 5e-7);   /* measured 5.2e-8 */
     assert_true(mono[4 * (4 * 9 + 4) + 3] > 0.05f);
     /* The bricks on one side of the face alone do not draw the centre. */
     float *left = tile_alloc(9, 9);

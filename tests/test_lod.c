@@ -313,7 +313,7 @@ static uint64_t cut_bytes(const struct store *s, const struct lod_cut *c)
  * T = 1 against the full resolution: at most a voxel per pixel costs
  * little.  Demo scene 256^3 and the MRI (ch2better, 301x370x316) on a
  * 160x120 view from 1.5 diagonals, bricks of 32.  Measured (PoCL): demo
- * 43.6 dB with 17% of the finest bricks' bytes... see the printed lines;
+ * 53.6 dB with 12% of the finest bricks' bytes, MRI 29.5 dB with 11%;
  * thresholds are 3 dB under the measurement.
  */
 static void test_quality_at_T1(void **state)
@@ -323,7 +323,7 @@ static void test_quality_at_T1(void **state)
         make_store("demo:256", 32),
         make_store_file("/usr/share/mricron/templates/ch2better.nii.gz", "mri", 32)};
     static const char *names[2] = {"demo 256^3", "MRI ch2better"};
-    static const double min_psnr[2] = {50.0, 26.5};
+    static const double min_psnr[2] = {50.6, 26.5};
     for (int k = 0; k < 2; k++) {
         struct store *s = stores[k];
         struct tf tf = the_tf(s, k ? "ct-bone" : "rainbow");

@@ -346,8 +346,11 @@ void *ramcache_alloc_spare(struct ramcache *c, int64_t id, size_t size)
         unlink_spare(c, entry_of(v));
         c->evictions++;
     }
-    if (e == NULL && (e = malloc(RAMCACHE_ENTRY_OVERHEAD + size)) == NULL)
-        return NULL;
+    if (e == NULL) {
+        if ((e = malloc(RAMCACHE_ENTRY_OVERHEAD + size)) == NULL)
+            return NULL;
+        memset(payload(e), 0, size);   /* touched whole now: ramcache_alloc */
+    }
     return insert(c, e, id, size);
 }
 

@@ -8,8 +8,8 @@
 # bricks come by MPI_Get), 4 and then 12 frames: the brickwall code's
 # allocations of 64 KiB or more ("ours_big") must be the same in both runs,
 # and its allocations of any size may grow by at most a few a frame (a PNG
-# row per tile written, rank 0's stats gathering: same-sized blocks freed
-# within the frame).  Before the caches reused blocks, every brick loaded or
+# row per tile written, rank 0's stats gathering, the prefetch and
+# readahead lists: small blocks freed within the frame).  Before the caches reused blocks, every brick loaded or
 # uploaded was a 64 KiB malloc.
 BUILD=${BUILD:-build}
 T=$(mktemp -d /tmp/bw_steady_alloc_XXXXXX)
@@ -46,8 +46,10 @@ for np in 1 2; do
   any4=$(for f in $a; do field "$f" ours; done | awk '{ s += $1 } END { print s + 0 }')
   any12=$(for f in $b; do field "$f" ours; done | awk '{ s += $1 } END { print s + 0 }')
   set -- $misses
-  # per frame and rank: a row per own tile written (4 tiles over the ranks), 2 for the stats
-  lim=$(( 8 * (4 / np + 2) * np ))
+  # per frame and rank: a row per own tile written (4 tiles over the ranks),
+  # 2 for the stats, up to 4 for the prefetch and readahead lists
+  # (readahead_step, store_advise, fetcher_readahead, fetcher_predict)
+  lim=$(( 8 * (4 / np + 6) * np ))
   [ "$big4" -gt 0 ] && [ "$big4" -eq "$big12" ] && [ "$1" -gt 100 ] && [ "$2" -gt 100 ] &&
     [ $((any12 - any4)) -le $lim ] &&
     ok "$np rank(s): 8 more frames ($1 RAM and $2 device misses) allocated no block of 64 KiB or more in brickwall's code ($big4 in both runs, all while the caches filled) and $((any12 - any4)) blocks of any size (at most $lim)" ||

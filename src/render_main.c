@@ -1970,7 +1970,9 @@ static void close_job(struct job *j)
         fclose(j->stats);
 }
 
-/* Per own tile of j, a buffer of n bytes in (*v)[t]; 0 or -BW_ENOMEM. */
+/* Per own tile of j, a buffer of n bytes in (*v)[t], touched now (so that
+ * the tiles' memory is resident, and counted, from the first frame); 0 or
+ * -BW_ENOMEM. */
 static int per_own_tile(struct job *j, void ***v, size_t n)
 {
     const struct wall *w = &j->sc.wall;
@@ -1978,9 +1980,12 @@ static int per_own_tile(struct job *j, void ***v, size_t n)
     if (!(*v = calloc((size_t)ntiles, sizeof **v)))
         return bw_error(BW_ENOMEM, "no memory");
     for (int t = 0; t < ntiles; t++)
-        if (j->tile_owner[t] == j->rank && !((*v)[t] = malloc(n)))
-            return bw_error(BW_ENOMEM, "no memory for a %dx%d tile (%zu bytes)", w->tile_w,
-                            w->tile_h, n);
+        if (j->tile_owner[t] == j->rank) {
+            if (!((*v)[t] = malloc(n)))
+                return bw_error(BW_ENOMEM, "no memory for a %dx%d tile (%zu bytes)", w->tile_w,
+                                w->tile_h, n);
+            memset((*v)[t], 0, n);
+        }
     return 0;
 }
 

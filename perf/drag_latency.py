@@ -143,7 +143,7 @@ def main(n, csvout, cmd):
         except subprocess.TimeoutExpired:
             p.kill()
     with open(csvout, 'w', newline='') as f:
-        w = csv.writer(f)
+        w = csv.writer(f, lineterminator='\n')
         w.writerow(['drag', 'latency_ms', 'answer_ms', 'event_ms', 'pass_shown', 'load1'])
         for r in rows:
             w.writerow([r[0], '%.2f' % r[1], '%.2f' % r[2], '%.2f' % r[3], r[4], r[5]])

@@ -12,7 +12,9 @@ tests/display.sh.  Standard library only; the X tools are Debian's.
       - keys on rank 0's first window (xdotool, XTEST): Right orbits (a new
         picture, different from the last), and a console orbit of -5
         degrees brings back the first picture; + zooms, a console zoom of
-        1/1.25 undoes it; after each, the windows equal the new tiles;
+        1/1.25 undoes it; Down and - are undone by an elevation of +5 and a
+        zoom of 1.25; after Right and at the end the windows equal the
+        new tiles;
       - the swap log (each rank's "display: frame F pass P: N windows, ready
         R, swap S to E" lines): every rank swapped the same passes in the
         same order, the windows of each swap add up to the wall's tiles,
@@ -243,7 +245,6 @@ def session(np, build, store, outdir, wallpath, cmd):
         # +: a zoom of 1.25, undone by the console's 1/1.25
         focus_key(env, 'plus')
         rend.wait_pictures(4)
-        check_windows(build, env, geom, outdir, 3, 'after +', fails)
         rend.send({'zoom': 0.8})
         rend.answer()
         rend.wait_pictures(5)
@@ -258,6 +259,26 @@ def session(np, build, store, outdir, wallpath, cmd):
         else:
             print('PASS + is the console\'s zoom of 1.25 (undone by 0.8: max_abs %g)' %
                   max(back))
+        # Down and -, each undone by the console's elevation +5 and zoom 1.25
+        for key, undo, k in (('Down', {'orbit': {'azimuth': 0, 'elevation': 5}}, 5),
+                             ('minus', {'zoom': 1.25}, 7)):
+            focus_key(env, key)
+            rend.wait_pictures(k + 1)
+            rend.send(undo)
+            rend.answer()
+            rend.wait_pictures(k + 2)
+            back = [max_abs(build, os.path.join(outdir, 'tile_c%d_r%d_%05d.png' % (t + (k + 1,))),
+                            os.path.join(outdir, 'tile_c%d_r%d_00004.png' % t)) for t in pos]
+            moved = max_abs(build, os.path.join(outdir, 'tile_c0_r0_%05d.png' % k),
+                            os.path.join(outdir, 'tile_c0_r0_00004.png'))
+            if max(back) > 2.0 / 255 or moved == 0:
+                fails.append(1)
+                print('FAIL %s then the console\'s %s: max_abs %g back, %g moved' %
+                      (key, json.dumps(undo), max(back), moved))
+            else:
+                print('PASS %s is undone by the console\'s %s (max_abs %g)' %
+                      (key, json.dumps(undo), max(back)))
+        check_windows(build, env, geom, outdir, 8, 'after Down, - and their undoing', fails)
         focus_key(env, 'q')
         try:
             rc = rend.p.wait(timeout=60)

@@ -465,6 +465,7 @@ struct job {
     struct cull_list tile_next, pred;
     struct camera prev_cam;  /* live: the camera of the frame before */
     int64_t *ra_ids, ra_cap; /* owner readahead plan (plan_readahead) */
+    int64_t ra_planned;      /* bytes hinted while planning, for the next row */
     float *ra_pos;
     int have_prev_cam;
     struct lod_tiles lt;
@@ -668,7 +669,12 @@ static int plan_readahead(struct job *j, const struct view *v, const struct lod_
             j->ra_pos[n++] = (float)((double)i / (double)m);
         }
     }
-    return fetcher_readahead(j->fetch, j->ra_ids, j->ra_pos, n, own);
+    struct fetch_stats s0, s1;
+    fetcher_get_stats(j->fetch, &s0);
+    rc = fetcher_readahead(j->fetch, j->ra_ids, j->ra_pos, n, own);
+    fetcher_get_stats(j->fetch, &s1);
+    j->ra_planned += (int64_t)(s1.readahead_bytes - s0.readahead_bytes);
+    return rc;
 }
 
 /* Appends b's bricks to a.  0 or -BW_ENOMEM. */
@@ -963,7 +969,8 @@ static int render_pass(struct job *j, int frame, const struct view *v, int pass,
     r.ram_hit_bytes = (int64_t)(f1.ram_hit_bytes - f0.ram_hit_bytes);
     r.prefetch_bytes = (int64_t)(f1.prefetch_bytes - f0.prefetch_bytes);
     r.prefetch_used_bytes = (int64_t)(f1.prefetch_used_bytes - f0.prefetch_used_bytes);
-    r.readahead_bytes = (int64_t)(f1.readahead_bytes - f0.readahead_bytes);
+    r.readahead_bytes = (int64_t)(f1.readahead_bytes - f0.readahead_bytes) + j->ra_planned;
+    j->ra_planned = 0;
     r.corrupt_bricks = (int64_t)(f1.corrupt_bricks - f0.corrupt_bricks);
     r.cull_s = st.cull_s;
     r.fetch_s = st.fetch_s;

@@ -1,0 +1,179 @@
+#!/bin/sh
+# perf/outofcore.sh - out of core at scale (issue 12): a volume larger than
+# this machine's memory, rendered on the 2x2 wall by 4 ranks through
+# --ram-mem 1G --device-mem 512M at levels 4, 5 and 6 (6 = the finest), 10
+# orbit frames of 10 degrees each, with prefetch and readahead on (the
+# defaults) and, for comparison, off (--prefetch off --readahead off; fewer
+# frames, OOC_OFF_FRAMES).
+#
+# The store: brickwall-prep --synthetic gradient:4096,4096,1024 --shards 4
+# --mem 1G (32 GiB in, 41 GB on disk), made here and deleted at the end
+# (also on failure).  Only one such store may exist on this machine at a
+# time: the script holds flock OOC_LOCK (default /work/bigstore.lock, where
+# it exists) for the store's whole life.
+#
+# Cold page cache: before each run the shard files are dropped from the
+# page cache with `dd if=FILE iflag=nocache count=0` (posix_fadvise
+# DONTNEED on that file only; the machine's other page cache is left
+# alone).  The disk's speed: the 4 shards read at once (one dd each, as the
+# 4 owners do), OOC_DD_MB MiB from each, cold, bs=16M: B_dd, MB/s of the
+# four together.
+#
+# CSV (perf/results/outofcore.csv; QUICK: $QUICK_DIR/outofcore.csv), one
+# row per level, mode and frame, the stats summed over ranks (frame_s and
+# kernel_s: the slowest rank):
+#   level,mode,frame,frame_s,kernel_s,bricks_drawn,device_hit_bytes,
+#   ram_hit_bytes,fetched_bytes (disk_bytes + remote_bytes less
+#   prefetch_bytes: fetched on demand for this frame),remote_bytes,
+#   disk_bytes,prefetch_bytes,prefetch_used_bytes,readahead_bytes,
+#   dev_hit_rate,ram_hit_rate (of the frame's bytes: device hits / all;
+#   RAM hits / what missed the device),disk_mb_s (fetched bytes, prefetch
+#   included, per second of frame),dd_mb_s (B_dd),model_disk_s (the
+#   disk-bound model: the frame's disk + remote bytes / B_dd, every byte
+#   from the disk),model_s (the cost model of perf/model.sh, extended
+#   form, fed with this frame's bytes: disk + remote bytes / B_src +
+#   uploaded bytes / B_up + the slowest rank's kernel_s; B_src = B_dd
+#   when the level's bytes exceed the page cache (the memory not used at
+#   the start), else the warm MPI Get rate of perf/results/model_rates.csv,
+#   B_up its buffer upload rate),measured_over_model,
+#   measured_over_disk_model,frames_note,machine
+# A summary per level and mode goes to stdout: steady frames (frame 1 on)
+# median, against the issue's 2.44 s at level 5 and against the disk-bound
+# model at level 6.
+#
+#   BUILD=build sh perf/outofcore.sh        the full run (about 20-30 min)
+#   OOC_FRAMES6=4 sh perf/outofcore.sh      fewer level-6 frames (said in
+#                                           the CSV's frames_note)
+#   QUICK=1 sh perf/outofcore.sh            gradient 256x256x128, 2 ranks,
+#                                           budgets 4M/2M, 3 frames: seconds
+set -e
+BUILD=${BUILD:-build}
+QUICK=${QUICK:-0}
+M=$(sh tools/machine.sh 2>/dev/null || echo unknown)
+if [ "$QUICK" = 1 ]; then
+  WORK=${QUICK_DIR:-$(mktemp -d /tmp/bw_ooc_quick_XXXXXX)}
+  SPEC=gradient:256,256,128; BRICK=32; NP=2; RAM=4M; DEV=2M; LEVELS="2 3"
+  FRAMES=3; FRAMES6=3; OFF_FRAMES=2; DD_MB=4; LOCK=""
+  out=$WORK/outofcore.csv
+else
+  WORK=${OOC_WORK:-/tmp/brickwall-ooc}
+  SPEC=gradient:4096,4096,1024; BRICK=64; NP=4; RAM=1G; DEV=512M; LEVELS="4 5 6"
+  FRAMES=${OOC_FRAMES:-10}; FRAMES6=${OOC_FRAMES6:-10}; OFF_FRAMES=${OOC_OFF_FRAMES:-3}
+  DD_MB=${OOC_DD_MB:-2048}
+  LOCK=${OOC_LOCK:-/work/bigstore.lock}
+  out=${OOC_OUT:-perf/results/outofcore.csv}
+fi
+mkdir -p "$WORK" "$(dirname "$out")"
+store=$WORK/store
+cleanup() { rm -rf "$store" "$WORK/o_"*; }
+trap cleanup EXIT
+trap 'exit 1' INT TERM
+# one big store on the machine at a time: the lock for the store's life
+if [ -n "$LOCK" ] && [ -e "$LOCK" ]; then
+  exec 9> "$LOCK"
+  echo "outofcore: waiting for $LOCK" >&2
+  flock 9
+fi
+
+t0=$(date +%s)
+"$BUILD/brickwall-prep" --synthetic "$SPEC" --brick $BRICK --shards 4 --mem 1G -o "$store" \
+  --force --quiet
+echo "outofcore: store $SPEC made in $(( $(date +%s) - t0 )) s: $(du -sh "$store" | cut -f1)" >&2
+
+drop() { for f in "$store"/shard-*.bwd; do dd if="$f" iflag=nocache count=0 status=none; done; }
+
+# B_dd: the four shards read cold at once
+drop
+t1=$(date +%s.%N)
+for f in "$store"/shard-*.bwd; do
+  dd if="$f" of=/dev/null bs=16M count=$(( (DD_MB + 15) / 16 )) status=none &
+done
+wait
+t2=$(date +%s.%N)
+dd_bytes=0
+for f in "$store"/shard-*.bwd; do
+  sz=$(stat -c %s "$f")
+  want=$(( ( (DD_MB + 15) / 16 ) * 16 * 1048576 ))
+  [ "$sz" -lt "$want" ] && want=$sz
+  dd_bytes=$((dd_bytes + want))
+done
+DD=$(awk -v b="$dd_bytes" -v a="$t1" -v c="$t2" 'BEGIN {printf "%.1f", b / (c - a) / 1e6}')
+echo "outofcore: B_dd $DD MB/s ($dd_bytes bytes from 4 shards at once, cold)" >&2
+drop
+
+# rates of the cost model (perf/model.sh's probes), MB/s
+rate() {  # QUANTITY BRICK DEFAULT
+  r=""
+  [ -f perf/results/model_rates.csv ] &&
+    r=$(sh tools/csvcol.sh perf/results/model_rates.csv quantity brick mb_s 2>/dev/null |
+        awk -F, -v q="$1" -v b="$2" '$1 == q && $2 == b {print $3; exit}')
+  echo "${r:-$3}"
+}
+GET=$(rate get_warm_shm $BRICK 2048)
+UP=$(rate upload_buffer $BRICK 1600)
+# the page cache the run can have: the memory available now
+AVAIL=$(awk '/^MemAvailable:/ {printf "%.0f", $2 * 1024}' /proc/meminfo)
+
+printf '{"tiles": [2, 2], "tile_px": [512, 384], "mullion_px": [8, 8]}\n' > "$WORK/wall.json"
+WALL=2x2
+[ "$QUICK" = 1 ] && WALL=$WORK/wall.json
+echo "level,mode,frame,frame_s,kernel_s,bricks_drawn,device_hit_bytes,ram_hit_bytes,fetched_bytes,remote_bytes,disk_bytes,prefetch_bytes,prefetch_used_bytes,readahead_bytes,dev_hit_rate,ram_hit_rate,disk_mb_s,dd_mb_s,model_disk_s,model_s,measured_over_model,measured_over_disk_model,frames_note,machine" > "$out"
+
+for L in $LEVELS; do
+  for mode in on off; do
+    n=$FRAMES
+    [ "$L" = 6 ] && n=$FRAMES6
+    [ "$mode" = off ] && [ "$OFF_FRAMES" -lt "$n" ] && n=$OFF_FRAMES
+    note="$n of 10 frames"
+    opts=""
+    [ "$mode" = off ] && opts="--prefetch off --readahead off"
+    st=$WORK/o_$L$mode.csv
+    drop
+    t1=$(date +%s)
+    sh tools/mpirun.sh $NP "$BUILD/brickwall-render" --store "$store" --wall "$WALL" --tf rainbow \
+      --level "$L" --frames 36 --max-frames "$n" --ram-mem $RAM --device-mem $DEV $opts \
+      --out "$WORK/o_img" --stats "$st" --quiet > "$WORK/o_log" 2>&1 ||
+      { tail -5 "$WORK/o_log" >&2; exit 1; }
+    echo "outofcore: level $L, $mode: $n frames in $(( $(date +%s) - t1 )) s" >&2
+    rm -rf "$WORK/o_img"
+    sh tools/csvcol.sh "$st" frame frame_s kernel_s bricks_drawn device_hit_bytes ram_hit_bytes \
+      disk_bytes remote_bytes prefetch_bytes prefetch_used_bytes readahead_bytes dev_misses |
+    awk -F, -v L="$L" -v mode="$mode" -v dd="$DD" -v get="$GET" -v up="$UP" -v avail="$AVAIL" \
+        -v note="$note" -v mach="$M" -v np="$NP" '
+      { f = $1; if ($2 > fs[f]) fs[f] = $2; if ($3 > ks[f]) ks[f] = $3; bd[f] += $4; dh[f] += $5
+        rh[f] += $6; db[f] += $7; rb[f] += $8; pb[f] += $9; pu[f] += $10; ra[f] += $11
+        dm[f] += $12; if (f > maxf) maxf = f }
+      END {
+        for (f = 0; f <= maxf; f++) {
+          fetched = db[f] + rb[f] - pb[f]; all = dh[f] + rh[f] + fetched
+          devr = all > 0 ? dh[f] / all : 0; ramr = (rh[f] + fetched) > 0 ? rh[f] / (rh[f] + fetched) : 0
+          io = db[f] + rb[f]
+          # the bricks of a frame (frame 0 reads them all, cold) beyond the page cache: the disk
+          src = (db[0] + rb[0] > avail) ? dd : get
+          mdisk = io / (dd * 1e6)
+          # uploads: the device misses, at the mean brick size of the fetched bytes
+          per = bd[f] > 0 ? (dh[f] + rh[f] + fetched) / bd[f] : 0
+          model = io / (src * 1e6) + dm[f] * per / (up * 1e6) + ks[f]
+          rate = fs[f] > 0 ? io / fs[f] / 1e6 : 0
+          om = model > 0 ? fs[f] / model : 0
+          od = mdisk > 0 ? fs[f] / mdisk : 0
+          printf "%s,%s,%d,%.3f,%.3f,%d,%.0f,%.0f,%.0f,%.0f,%.0f,%.0f,%.0f,%.0f,%.3f,%.3f,%.1f,%s,%.3f,%.3f,%.3f,%.3f,%s,%s\n",
+            L, mode, f, fs[f], ks[f], bd[f], dh[f], rh[f], fetched, rb[f], db[f], pb[f], pu[f], ra[f],
+            devr, ramr, rate, dd, mdisk, model, om, od, note, mach
+        }
+      }' >> "$out"
+  done
+done
+
+# summary: steady frames (1 on), medians
+echo "outofcore: $out (B_dd $DD MB/s, warm Get $GET MB/s, upload $UP MB/s)"
+for L in $LEVELS; do
+  for mode in on off; do
+    sh tools/csvcol.sh "$out" level mode frame frame_s dev_hit_rate ram_hit_rate measured_over_model measured_over_disk_model fetched_bytes |
+      awk -F, -v L="$L" -v m="$mode" '$1 == L && $2 == m && $3 >= 1 {n++; t[n] = $4; d += $5; r += $6; x[n] = $7; y[n] = $8; b += $9}
+        function med(a, n,   i, j, v) { for (i = 2; i <= n; i++) { v = a[i]; for (j = i - 1; j >= 1 && a[j] > v; j--) a[j + 1] = a[j]; a[j + 1] = v } return n % 2 ? a[(n + 1) / 2] : (a[n / 2] + a[n / 2 + 1]) / 2 }
+        END { if (!n) exit; mt = med(t, n); printf "level %s prefetch/readahead %s: steady frame median %.3f s (%d frames), device hits %.2f, RAM hits %.2f, fetched %.2f GB/frame, measured/model %.2f, measured/disk-bound %.2f%s\n",
+          L, m, mt, n, d / n, r / n, b / n / 1e9, med(x, n), med(y, n),
+          L == 5 ? sprintf("; 2.44 s / this = %.2fx (goal >= 3)", 2.44 / mt) : "" }'
+  done
+done

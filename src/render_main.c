@@ -123,7 +123,7 @@ static void usage(FILE *f)
         "                       motion extrapolated) (default on)\n"
         "  --readahead on|off   owners hint the kernel to read the bricks of their shards\n"
         "                       that the frame's tiles will ask for next, in large sorted\n"
-        "                       runs (posix_fadvise WILLNEED) (default on)\n"
+        "                       runs (posix_fadvise WILLNEED) (default off)\n"
         "  --device N           OpenCL device index (default: $BRICKWALL_DEVICE, else 0)\n"
         "  --device-bricks M    image, buffer or auto (default auto: buffer on CPUs)\n"
         "  --device-mem SIZE    device brick cache budget (default 512M)\n"
@@ -186,7 +186,7 @@ static int parse_args(int argc, char **argv, struct args *a)
     a->bricks = BWCL_AUTO;
     a->empty_skip = 1;
     a->prefetch = 1;
-    a->readahead = 1;
+    a->readahead = 0;   /* measured no gain here: perf/RESULTS.md, out of core */
     int c;
     double v;
     opterr = 0;

@@ -32,8 +32,11 @@ int fuzz_volume(const struct vol_opts *o)
                    "vol_info: a spacing not finite and > 0");
         nvox = in->dims[a] > MAX_VOXELS / nvox ? MAX_VOXELS + 1 : nvox * in->dims[a];
     }
-    FUZZ_CHECK(in->stored_type == BW_U8 || in->stored_type == BW_U16,
-               "vol_info: stored type not u8/u16");
+    FUZZ_CHECK(in->stored_type == BW_U8 || in->stored_type == BW_U16 ||
+               in->stored_type == BW_RGBA8, "vol_info: stored type not u8/u16/rgba8");
+    FUZZ_CHECK((in->stored_type == BW_RGBA8) ==
+               (in->input_type == BW_RGB8 || in->input_type == BW_RGBA8),
+               "vol_info: colour input not stored as rgba8");
     FUZZ_CHECK(bw_type_size(in->input_type) != 0, "vol_info: unknown input type");
     FUZZ_CHECK(isfinite(in->map_lo) && isfinite(in->map_hi) &&
                in->map_lo != in->map_hi, "vol_info: value mapping empty");

@@ -56,6 +56,10 @@ unit=micron
 spacing=2.5
 '
 
+# ---- colour TIFF (tests/lib/mktiff.py): RGB Deflate, RGBA big-endian ----
+/usr/bin/python3 tests/lib/mktiff.py stack "$S/tiff/rgb8_deflate_2pages.tif" 5 4 2 rgb8 1 deflate little 2 "$T/x.raw"
+/usr/bin/python3 tests/lib/mktiff.py stack "$S/tiff/rgba8_3pages.tif" 3 3 3 rgba8 2 none big 3 "$T/x.raw"
+
 # ---- store: small stores packed as fuzz_store reads them ----
 "$BUILD/brickwall-prep" --synthetic gradient:5 --brick 4 --shards 2 --replicated 0 -o "$T/a.store" --quiet > /dev/null
 "$G" store "$T/a.store" "$S/store/gradient5_b4_s2"
@@ -64,6 +68,10 @@ spacing=2.5
 printf 'abcdefghijklmnopqr' > "$T/c.raw"
 "$BUILD/brickwall-prep" "$T/c.raw" --dims 3,3,2 --type u8 --brick 2 -o "$T/c.store" --quiet > /dev/null
 "$G" store "$T/c.store" "$S/store/u8_332_b2_replicated"
+
+/usr/bin/python3 tests/lib/mktiff.py stack "$T/rgb/" 7 5 4 rgb8 3 none little 5 "$T/x.raw"
+"$BUILD/brickwall-prep" "$T/rgb" --brick 4 --shards 2 -o "$T/d.store" --quiet > /dev/null
+"$G" store "$T/d.store" "$S/store/rgb8_754_b4_s2"
 
 # ---- JSON: transfer functions, walls, cameras, paths ----
 cp tests/data/paraview_tf.json "$S/tf/paraview.json"

@@ -598,6 +598,128 @@ static void test_version1_store(void **state)
     free(vol);
 }
 
+/* A u16 store with stored 0 as no data (version 3): the meta and count
+ * come back from the JSON, every coarser level is the rounded mean of the
+ * valid voxels under it (0 where none), the value range is the valid one;
+ * a no_data entry that is not stored 0, or on a u8 store, is refused in
+ * one line. */
+static struct store *build_nodata(const char *name, const int64_t d[3], int vsize,
+                                  const void *vol, const char *json)
+{
+    char dir[400];
+    snprintf(dir, sizeof dir, "%s/%s", tmpdir, name);
+    struct store_meta m = {0};
+    memcpy(m.dims, d, sizeof m.dims);
+    m.spacing[0] = m.spacing[1] = m.spacing[2] = 1.0;
+    m.brick = 4;
+    m.type = vsize == 1 ? BW_U8 : BW_U16;
+    m.input_type = BW_F32;
+    m.map_lo = -1;
+    m.map_hi = 65534;              /* stored s = s - 1 + ... input */
+    m.nshards = 1;
+    m.nodata = vsize == 2;
+    struct store_writer *w = store_writer_create(dir, &m, 0, 1);
+    assert_non_null(w);
+    struct bricker *b = bricker_create(w, m.type, 1);
+    assert_non_null(b);
+    size_t slice = (size_t)(d[0] * d[1]) * (size_t)vsize;
+    for (int64_t z = 0; z < d[2]; z++)
+        assert_int_equal(bricker_slice(b, (const char *)vol + (size_t)z * slice), 0);
+    assert_int_equal(bricker_finish(b), 0);
+    bricker_destroy(b);
+    assert_int_equal(store_writer_commit(w, json), 0);
+    return store_open(dir);
+}
+
+static void test_nodata_store(void **state)
+{
+    (void)state;
+    int64_t d[3] = {9, 7, 5};
+    size_t n = (size_t)(d[0] * d[1] * d[2]);
+    uint16_t *vol = malloc(n * 2);
+    int64_t holes = 0;
+    assert_non_null(vol);
+    for (size_t i = 0; i < n; i++) {
+        /* holes in a pattern that leaves some 2x2x2 blocks empty, some mixed */
+        int64_t x = (int64_t)i % d[0], y = (int64_t)i / d[0] % d[1];
+        int hole = x < 2 || (x + y) % 3 == 0;
+        vol[i] = hole ? 0 : (uint16_t)(1 + (i * 7919) % 60000);
+        holes += hole;
+    }
+    vol[40] = 1;                   /* the valid minimum, stored 1 */
+    char json[128];
+    snprintf(json, sizeof json, "{\"no_data\":{\"stored\":0,\"voxels\":%lld}}",
+             (long long)holes);
+    struct store *s = build_nodata("nd", d, 2, vol, json);
+    if (!s)
+        fail_msg("store_open: %s", bw_errmsg());
+    assert_int_equal(store_meta(s)->nodata, 1);
+    assert_int_equal(store_meta(s)->nodata_voxels, holes);
+    double lo, hi;
+    store_value_range(s, &lo, &hi);
+    assert_true(fabs(lo - store_to_input(s, 1)) < 1e-9);
+    const struct oct_layout *lay = store_layout(s);
+    int L = lay->nlevels - 1;
+    uint16_t *fine = assemble(s, L);
+    assert_memory_equal(fine, vol, n * 2);
+    int mixed = 0;
+    for (int l = L - 1; l >= 0; l--) {
+        const struct oct_level *f = &lay->level[l + 1], *c = &lay->level[l];
+        uint16_t *got = assemble(s, l);
+        int sh[3];
+        for (int a = 0; a < 3; a++)
+            sh[a] = c->dims[a] < f->dims[a];
+        for (int64_t z = 0; z < c->dims[2]; z++)
+            for (int64_t y = 0; y < c->dims[1]; y++)
+                for (int64_t x = 0; x < c->dims[0]; x++) {
+                    uint32_t sum = 0, cnt = 0, all = 0;
+                    for (int k = 0; k <= sh[2]; k++)
+                        for (int j = 0; j <= sh[1]; j++)
+                            for (int i = 0; i <= sh[0]; i++) {
+                                int64_t fx = (sh[0] ? 2 * x : x) + i;
+                                int64_t fy = (sh[1] ? 2 * y : y) + j;
+                                int64_t fz = (sh[2] ? 2 * z : z) + k;
+                                if (fx >= f->dims[0] || fy >= f->dims[1] || fz >= f->dims[2])
+                                    continue;
+                                uint16_t v = fine[(fz * f->dims[1] + fy) * f->dims[0] + fx];
+                                sum += v;
+                                cnt += v != 0;
+                                all++;
+                            }
+                    mixed += cnt > 0 && cnt < all;
+                    assert_int_equal(got[(z * c->dims[1] + y) * c->dims[0] + x],
+                                     cnt ? (sum + cnt / 2) / cnt : 0);
+                }
+        free(fine);
+        fine = got;
+    }
+    assert_true(mixed > 0);
+    free(fine);
+    store_close(s);
+
+    /* Refused: no_data other than stored 0, a bad count, a u8 store. */
+    static const struct { const char *json; int vsize; const char *msg; } bad[] = {
+        {"{\"no_data\":{\"stored\":5,\"voxels\":1}}", 2, "field 'no_data.stored': must be 0"},
+        {"{\"no_data\":{\"stored\":0,\"voxels\":-1}}", 2,
+         "field 'no_data.voxels': must be a whole number >= 0"},
+        {"{\"no_data\":{\"stored\":0,\"voxels\":1.5}}", 2,
+         "field 'no_data.voxels': must be a whole number >= 0"},
+        {"{\"no_data\":{\"stored\":0,\"voxels\":3}}", 1,
+         "field 'no_data': only a u16 store has a no-data value (stored type u8)"},
+    };
+    uint8_t *vol8 = calloc(n, 1);
+    assert_non_null(vol8);
+    for (size_t i = 0; i < sizeof bad / sizeof bad[0]; i++) {
+        assert_null(build_nodata("ndbad", d, bad[i].vsize, bad[i].vsize == 1 ?
+                                 (const void *)vol8 : (const void *)vol, bad[i].json));
+        assert_non_null(strstr(bw_errmsg(), bad[i].msg));
+        assert_non_null(strstr(bw_errmsg(), "index.bwi"));
+        assert_null(strchr(bw_errmsg(), '\n'));
+    }
+    free(vol8);
+    free(vol);
+}
+
 /* store_set_scalar: vmin/vmax follow the chosen channel of an rgba8 store
  * and come back to luminance; a grey store takes only luminance. */
 static void test_scalar_ranges(void **state)
@@ -731,6 +853,7 @@ int main(void)
         cmocka_unit_test(test_version1_store),
         cmocka_unit_test(test_scalar_ranges),
         cmocka_unit_test(test_layout_policies_open),
+        cmocka_unit_test(test_nodata_store),
     };
     return cmocka_run_group_tests(tests, setup_dir, teardown_dir);
 }

@@ -49,6 +49,10 @@ struct fetcher {
     int64_t *next, nnext, next_cap, next_cursor;
     uint8_t *ahead_of_need;              /* per brick: 1 = prefetched, not yet used */
     int per_poll;
+    /* the RAM cache evicted for a demand read in this frame, or in the one
+     * before: its bricks exceed --ram-mem, and what prefetch would put in
+     * the spare room is evicted again before use (fetch.h) */
+    int evicted_now, evicted_before;
     void (*pf_hook)(void *ctx, int64_t id);
     void *pf_ctx;
     /* owner readahead (fetch.h): the plan sorted by walk position, the
@@ -323,7 +327,11 @@ static const void *acquire(void *ctx, int64_t id)
     f->st.ram_misses++;
     if (f->ahead_of_need)
         f->ahead_of_need[id] = 0;   /* prefetched and evicted unused: not a use */
+    struct ramcache_stats e0, e1;
+    ramcache_get_stats(f->rc, &e0);
     p = ramcache_alloc(f->rc, id, (size_t)b->size);
+    ramcache_get_stats(f->rc, &e1);
+    f->evicted_now |= e1.evictions != e0.evictions;
     if (!p && f->nahead > 0) {
         drain(f);            /* prefetched bricks hold the budget: give it back */
         f->cursor = f->nlist;
@@ -585,6 +593,8 @@ static int prefetch_one(struct fetcher *f, int64_t id, const struct store_brick 
 int64_t fetcher_prefetch(struct fetcher *f, int64_t max)
 {
     int64_t done = 0;
+    if (f->evicted_now || f->evicted_before)
+        return 0;           /* streaming: the prediction stays for later */
     while (done < max && f->next_cursor < f->nnext) {
         int64_t id = f->next[f->next_cursor];
         const struct store_brick *b = store_brick(f->s, id);
@@ -621,5 +631,7 @@ void fetcher_get_stats(const struct fetcher *f, struct fetch_stats *st)
 
 void fetcher_frame_begin(struct fetcher *f)
 {
+    f->evicted_before = f->evicted_now;
+    f->evicted_now = 0;
     ramcache_frame_begin(f->rc);
 }

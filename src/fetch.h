@@ -82,11 +82,13 @@ void fetcher_frame_begin(struct fetcher *f);
  * last motion extrapolated) and hands them over in draw order; while the
  * current frame's launches run, fetcher_prefetch() -- called from the
  * source's poll hook between brick launches, and by the driver -- reads
- * them into the RAM cache.  A prefetched brick only takes free budget or
- * stale entries (ramcache_alloc_spare: never a brick the current or the
- * previous frame used), so prefetch never costs the current frame a hit
- * and stays inside --ram-mem.  Damaged or failing bricks are left for the
- * acquire() that needs them (which reports them).
+ * them into the RAM cache.  A prefetched brick only takes free budget
+ * (ramcache_alloc_spare: it evicts nothing), so prefetch never costs the
+ * current frame a hit and stays inside --ram-mem.  Nor does it run while the frame's bricks
+ * exceed the RAM budget (a demand read evicted in this frame or the one
+ * before): the current frame's own reads would evict the prefetched bricks
+ * again before use (measured: 2.2x the bytes fetched).  Damaged or failing
+ * bricks are left for the acquire() that needs them (which reports them).
  */
 /* Replaces the prediction with ids[0..n) (copied): the unfetched part of
  * the earlier one is dropped.  0, or -BW_ENOMEM with a message (no

@@ -332,19 +332,15 @@ void *ramcache_alloc_spare(struct ramcache *c, int64_t id, size_t size)
         size = c->block;
     if (find(c, id) != NULL || size > c->budget || size > SIZE_MAX - RAMCACHE_ENTRY_OVERHEAD)
         return NULL;
-    /* Room without an entry of this frame or the previous one: the free
-     * budget, the spares and the stale entries (which are evicted first). */
-    size_t stale = c->pol.l[CACHEPOL_STALE].bytes;
-    if (c->bytes - stale > c->budget - size)
+    /* Room without evicting any entry: the free budget and the spares
+     * (kept blocks, reused or freed). */
+    if (c->bytes > c->budget - size)
         return NULL;
     while ((e = take_spare(c, size)) == NULL &&
            c->bytes + c->spare_bytes + size > c->budget) {
-        if (free_spare(c))
-            continue;
-        struct cachepol_node *v = cachepol_victim(&c->pol, NULL);
-        assert(v != NULL && v->list == CACHEPOL_STALE);
-        unlink_spare(c, entry_of(v));
-        c->evictions++;
+        int freed = free_spare(c);
+        assert(freed);   /* bytes + size <= budget: spares make the rest */
+        (void)freed;
     }
     if (e == NULL) {
         if ((e = malloc(RAMCACHE_ENTRY_OVERHEAD + size)) == NULL)

@@ -70,11 +70,12 @@ void *ramcache_get(struct ramcache *c, int64_t id);
  * ramcache_drop(). */
 void *ramcache_alloc(struct ramcache *c, int64_t id, size_t size);
 /* ramcache_alloc() for a brick fetched ahead of need (prefetch): succeeds
- * only when the entry fits in the free budget plus the stale entries (those
- * last used before the previous frame, evicted first anyway), so it never
- * evicts an entry the current or the previous frame used.  NULL, with no
- * message and the cache unchanged, when it does not fit (or id is present,
- * or no memory). */
+ * only when the entry fits in the free budget (spare blocks reused or
+ * freed), so it never evicts an entry.  (Taking stale entries too was
+ * measured to fetch 2.2x the bytes where a frame's bricks exceed the
+ * budget: the frame's own reads evicted the prefetched bricks again.)
+ * NULL, with no message and no entry changed, when it does not fit (or id
+ * is present, or no memory). */
 void *ramcache_alloc_spare(struct ramcache *c, int64_t id, size_t size);
 /* Unpins id (pinned by get or alloc); once its last pin is gone it counts
  * as used in the current frame and may be evicted.  An absent or unpinned

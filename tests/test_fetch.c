@@ -6,7 +6,7 @@
  * nearest intact ancestor (damaged ancestors skipped); a damaged root has
  * none; a failure that is not damage is passed on, not stood in for.
  * Prefetch by coherence: a prediction is read in order, counted, used, and
- * cancelled; it never evicts a brick of the current or previous frame.
+ * cancelled; it takes free budget only, and nothing while frames evict.
  *
  * The store: demo 48^3 in bricks of 16 (3 levels: 1, 8 and 64 bricks), the
  * root alone in coarse.bwd, the rest in 3 shards.
@@ -356,9 +356,8 @@ static void test_remote_damage(void **state)
 
 /* Prefetch by coherence (fetch.h): the prediction is read in its order into
  * the RAM cache, counted as prefetched and, once acquired, as used; a
- * cancelled prediction fetches nothing more; prefetch takes free budget and
- * stale entries only, never an entry the current or the previous frame
- * used, and the budget holds. */
+ * cancelled prediction fetches nothing more; prefetch takes free budget
+ * only, evicts nothing, stops while frames evict, and the budget holds. */
 static int64_t hook_ids[64];
 static int hook_n;
 
@@ -443,14 +442,14 @@ static void test_prefetch_spares_the_frames_bricks(void **state)
     assert_non_null(s);
     const struct oct_layout *lay = store_layout(s);
     const struct oct_level *lv = &lay->level[lay->nlevels - 1];
-    /* eight finest bricks of one size: a budget of four */
-    int64_t ids[8];
+    /* ten finest bricks of one size: a budget of four */
+    int64_t ids[10];
     int n = 0;
     uint64_t size = store_brick(s, lv->first)->size;
-    for (int64_t i = 0; i < lv->count && n < 8; i++)
+    for (int64_t i = 0; i < lv->count && n < 10; i++)
         if (store_brick(s, lv->first + i)->size == size)
             ids[n++] = lv->first + i;
-    assert_int_equal(n, 8);
+    assert_int_equal(n, 10);
     struct fetcher *f = fetcher_create(s, 4 * (size_t)size, NULL);
     assert_non_null(f);
     struct brick_source src;
@@ -458,29 +457,44 @@ static void test_prefetch_spares_the_frames_bricks(void **state)
     hook_n = 0;
     fetcher_set_prefetch_hook(f, hook, NULL);
     fetcher_frame_begin(f);
-    for (int i = 0; i < 4; i++) {   /* this frame fills the budget */
+    for (int i = 0; i < 2; i++) {   /* half the budget used */
         assert_non_null(src.acquire(src.ctx, ids[i]));
         src.release(src.ctx, ids[i]);
     }
+    /* free room for two: two are prefetched, the rest waits */
     assert_int_equal(fetcher_predict(f, ids + 4, 4), 0);
-    assert_int_equal(fetcher_prefetch(f, INT64_MAX), 0);   /* used in this frame */
-    fetcher_frame_begin(f);
-    assert_int_equal(fetcher_prefetch(f, INT64_MAX), 0);   /* used in the previous one */
-    assert_int_equal(fetcher_predict_left(f), 4);          /* kept for later */
-    fetcher_frame_begin(f);
-    assert_int_equal(fetcher_prefetch(f, INT64_MAX), 4);   /* stale now: they give way */
-    assert_int_equal(hook_n, 4);
+    assert_int_equal(fetcher_prefetch(f, INT64_MAX), 2);
+    assert_int_equal(fetcher_predict_left(f), 2);
+    /* a full cache: nothing is evicted for a prefetch, in any later frame */
+    for (int k = 0; k < 3; k++) {
+        fetcher_frame_begin(f);
+        assert_int_equal(fetcher_prefetch(f, INT64_MAX), 0);
+    }
+    assert_int_equal(hook_n, 2);
     struct fetch_stats st;
     fetcher_get_stats(f, &st);
-    assert_int_equal(st.prefetch_bytes, 4 * size);
-    for (int i = 4; i < 8; i++) {
+    assert_int_equal(st.prefetch_bytes, 2 * size);
+    for (int i = 0; i < 2; i++) {   /* still there: hits */
+        assert_non_null(src.acquire(src.ctx, ids[4 + i]));
+        src.release(src.ctx, ids[4 + i]);
+    }
+    fetcher_get_stats(f, &st);
+    assert_int_equal(st.ram_hits, 2);
+    assert_int_equal(st.prefetch_used_bytes, 2 * size);
+    /* a frame whose reads evict (its bricks exceed the budget) prefetches
+     * nothing, in it and in the next frame, even with free room */
+    fetcher_frame_begin(f);
+    for (int i = 6; i < 10; i++) {
         assert_non_null(src.acquire(src.ctx, ids[i]));
         src.release(src.ctx, ids[i]);
     }
     fetcher_get_stats(f, &st);
-    assert_int_equal(st.ram_hits, 4);
-    assert_int_equal(st.prefetch_used_bytes, 4 * size);
     assert_true(st.ram_peak <= 4 * size);
+    fetcher_predict_cancel(f);
+    assert_int_equal(fetcher_predict(f, ids, 2), 0);
+    fetcher_frame_begin(f);   /* the evicting frame was the one before */
+    assert_int_equal(fetcher_prefetch(f, INT64_MAX), 0);
+    assert_int_equal(fetcher_predict_left(f), 2);
     fetcher_destroy(f);
     store_close(s);
 }

@@ -17,9 +17,10 @@
  * bytes (plain LRU: nothing).  Without frame calls everything is in frame
  * 0 and eviction is most recent first.
  *
- * The budget bounds the sum of payload sizes only; each entry also costs
- * RAMCACHE_ENTRY_OVERHEAD bytes of header (one malloc holds both), not
- * counted.  Evicted and dropped entries are kept (within the budget) and
+ * The budget bounds the sum of what the entries are charged -- their
+ * payload size, or a whole block with ramcache_set_block() -- and of the
+ * spare blocks below; each entry also costs RAMCACHE_ENTRY_OVERHEAD bytes
+ * of header (one malloc holds both), not counted.  Evicted and dropped entries are kept (within the budget) and
  * reused for the next allocation of the same size, so once the budget has
  * filled with same-sized bricks the cache allocates nothing more.  Payloads are aligned for any type (max_align_t).  Not thread
  * safe: callers that share a cache between threads hold one lock around

@@ -4,7 +4,8 @@
 # brickwall-render with the TF's opacity from luminance and from each
 # channel (--opacity-from) and compared with brickwall-ref's float64 picture
 # of the same scalar (EXR tiles, a PSNR floor 3 dB under what was measured);
-# the channels must give different pictures; bad options and
+# the channels must give different pictures; 1 and 3 ranks give the same
+# bytes; bad options and
 # pre-integration on colour are refused with one line on stderr.
 # Prints PASS/FAIL lines and "colour_cli: N passed, N failed"; exits
 # non-zero when anything failed.  Run from the repository root (BUILD=build).
@@ -96,6 +97,19 @@ for pair in luminance:r luminance:g luminance:b luminance:a r:g r:b r:a g:b g:a 
     fail "differ_${a}_$b" "no comparison: $(printf '%s\n' "$out" | tail -1)"
   fi
 done
+
+# decomposition: 1 and 3 ranks, a 3x2 wall with LOD, opacity from g, 2
+# frames -- byte-identical tiles (every rank sets the same scalar)
+echo '{"tiles": [3, 2], "tile_px": [40, 30], "mullion_px": [4, 2]}' > "$T/w6.json"
+for n in 1 3; do
+  sh tools/mpirun.sh $n $R --store "$T/rgb.store" --wall "$T/w6.json" --opacity-from g \
+    --lod-error 1 --frames 2 --out "$T/np$n" --quiet > "$T/np$n.log" 2>&1
+done
+if [ "$(ls "$T/np1" 2>/dev/null | wc -l)" -eq 12 ] && diff -r "$T/np1" "$T/np3" > /dev/null; then
+  pass "ranks_1_and_3_identical"
+else
+  fail "ranks_1_and_3_identical" "$(tail -n 1 "$T/np3.log") $(diff -rq "$T/np1" "$T/np3" 2>&1 | head -n 1)"
+fi
 
 one_line bad_opacity_from "--opacity-from: bad value 'alpha' (luminance, r, g, b or a)" \
   $R --store "$T/rgb.store" --wall "$W" --opacity-from alpha --out "$T/x" --quiet

@@ -16,8 +16,8 @@
  *     dist_max of distinct values is the largest;
  *   - dist_gather_text of texts of different lengths (rank r sends r * 3000
  *     + 1 bytes) arrives in rank order on rank 0;
- *   - dist_notified with nothing waiting costs under NOTIFIED_MAX_US on
- *     average (it is called between brick launches).
+ *   - dist_notified with nothing waiting costs under NOTIFIED_MAX_US a call
+ *     (median of batches; it is called between brick launches).
  * Prints one line per check from rank 0; exit 0 when every rank passed
  * every check, 1 otherwise, 2 on bad usage.
  */
@@ -34,6 +34,7 @@
 #define NOTIFY_GAP_S 0.02
 #define DEADLINE_S 20.0
 #define NOTIFIED_CALLS 20000
+#define NOTIFIED_BATCHES 100
 #define NOTIFIED_MAX_US 50.0
 
 static int rank, size, fails;
@@ -291,23 +292,39 @@ static void check_gather(void)
     report("dist_gather_text", fails - f0, NULL);
 }
 
+static int cmp_double(const void *a, const void *b)
+{
+    double x = *(const double *)a, y = *(const double *)b;
+    return (x > y) - (x < y);
+}
+
+/* The cost is the median over NOTIFIED_BATCHES batches of calls, so that a
+ * batch the scheduler preempted (these machines are shared) does not count
+ * as the call's cost. */
 static void check_notified_cost(void)
 {
     int f0 = fails;
-    double t0 = bw_now();
+    double batch_us[NOTIFIED_BATCHES] = {0};
     uint32_t s;
-    for (int i = 0; i < NOTIFIED_CALLS; i++)
-        if (dist_notified(&s) != 0) {
-            fail("notified cost", "call %d returned non-zero", i);
-            break;
-        }
-    double us = (bw_now() - t0) / NOTIFIED_CALLS * 1e6, worst = us;
+    for (int b = 0; b < NOTIFIED_BATCHES; b++) {
+        double t0 = bw_now();
+        for (int i = 0; i < NOTIFIED_CALLS / NOTIFIED_BATCHES; i++)
+            if (dist_notified(&s) != 0) {
+                fail("notified cost", "call %d returned non-zero", i);
+                b = NOTIFIED_BATCHES;
+                break;
+            }
+        if (b < NOTIFIED_BATCHES)
+            batch_us[b] = (bw_now() - t0) / (NOTIFIED_CALLS / NOTIFIED_BATCHES) * 1e6;
+    }
+    qsort(batch_us, NOTIFIED_BATCHES, sizeof batch_us[0], cmp_double);
+    double us = batch_us[NOTIFIED_BATCHES / 2], worst = us;
     if (rank != 0 && us > NOTIFIED_MAX_US)
-        fail("notified cost", "%.2f us a call, limit %.0f us", us, NOTIFIED_MAX_US);
+        fail("notified cost", "%.2f us a call (median batch), limit %.0f us", us, NOTIFIED_MAX_US);
     dist_max(rank == 0 && size > 1 ? 0 : us, &worst);
-    char detail[96];
-    snprintf(detail, sizeof detail, "%.2f us a call on the slowest rank (limit %.0f us)", worst,
-             NOTIFIED_MAX_US);
+    char detail[112];
+    snprintf(detail, sizeof detail, "%.2f us a call (median batch) on the slowest rank (limit %.0f us)",
+             worst, NOTIFIED_MAX_US);
     report("dist_notified with nothing waiting", fails - f0, detail);
 }
 

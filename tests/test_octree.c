@@ -238,6 +238,15 @@ static void test_thin_and_anisotropic_layouts(void **state)
     struct oct_layout all;
     assert_int_equal(oct_layout_init_policy(&all, d, sp, 64, OCT_HALVE_ALL), 0);
     assert_true(widest(&all, 5) == 32.0);
+    /* and the LOD rule reads the real per-axis size: a brick's error is its
+     * widest edge (z, 16 units at levels 2..6; x at level 1, 32) over the
+     * world size of a pixel at its distance */
+    struct view v = {.eye = {2000, 150, 368 + 1000}, .tan_half = 0.25, .canvas_h = 1000};
+    for (int l = 0; l < o.nlevels; l++) {
+        double dist, e = lod_brick_error(&o, &v, o.level[l].first, &dist);
+        double want = (l >= 2 ? 16.0 : 32.0 * (l == 1 ? 1 : 2)) * 1000.0 / (2 * 0.25 * dist);
+        assert_true(dist > 0 && fabs(e - want) <= 1e-9 * want);
+    }
 }
 
 int main(void)

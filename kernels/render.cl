@@ -882,14 +882,9 @@ __kernel void bw_render(__global float4 *tile, __global const BW_VOXEL *brick,
     int oz = p.dims[2] >= 2 ? sz : 0;
     int pre = p.classify == BW_CLASSIFY_PRE, n1 = p.tf_n + 1;
 
-#if BW_COLOUR
-    int oxc = p.dims[0] >= 2 ? 1 : 0;
-    float sw0 = p.scalar_w[0], sw1 = p.scalar_w[1], sw2 = p.scalar_w[2];
-    float sw3 = p.scalar_w[3];
-    /* Colour: each channel at depth ref_t + s, trilinear (the one-pixel bw_value),
-     * into cr, cg, cb (0..255) and the scalar v = scalar_w . (r, g, b, a). */
-#define BW_CVALUE16(s, v, cr, cg, cb)                                       \
-    do {                                                                    \
+    /* The cell of each lane's sample at depth ref_t + s: declares q, the
+     * index of its first voxel, and fx, fy, fz, the weights in it. */
+#define BW_CELL16(s)                                                        \
         bw_vf ux = bw_clamp(fma((s), dux, u0x), ulx, umx);                  \
         bw_vf uy = bw_clamp(fma((s), duy, u0y), uly, umy);                  \
         bw_vf uz = bw_clamp(fma((s), duz, u0z), ulz, umz);                  \
@@ -899,7 +894,16 @@ __kernel void bw_render(__global float4 *tile, __global const BW_VOXEL *brick,
         bw_vf fx = ux - convert_float16(cx0);                               \
         bw_vf fy = uy - convert_float16(cy0);                               \
         bw_vf fz = uz - convert_float16(cz0);                               \
-        bw_vi q = cx0 + cy0 * sy + cz0 * sz;                                \
+        bw_vi q = cx0 + cy0 * sy + cz0 * sz
+#if BW_COLOUR
+    int oxc = p.dims[0] >= 2 ? 1 : 0;
+    float sw0 = p.scalar_w[0], sw1 = p.scalar_w[1], sw2 = p.scalar_w[2];
+    float sw3 = p.scalar_w[3];
+    /* Colour: each channel at depth ref_t + s, trilinear (the one-pixel bw_value),
+     * into cr, cg, cb (0..255) and the scalar v = scalar_w . (r, g, b, a). */
+#define BW_CVALUE16(s, v, cr, cg, cb)                                       \
+    do {                                                                    \
+        BW_CELL16(s);                                                       \
         bw_vf c00[4], c10[4], c01[4], c11[4], cc[4];                        \
         bw_pair4(brick, q, oxc, fx, c00);                                   \
         bw_pair4(brick, q + oy, oxc, fx, c10);                              \
@@ -923,16 +927,7 @@ __kernel void bw_render(__global float4 *tile, __global const BW_VOXEL *brick,
      * bw_value). */
 #define BW_VALUE16(s, v)                                                    \
     do {                                                                    \
-        bw_vf ux = bw_clamp(fma((s), dux, u0x), ulx, umx);                  \
-        bw_vf uy = bw_clamp(fma((s), duy, u0y), uly, umy);                  \
-        bw_vf uz = bw_clamp(fma((s), duz, u0z), ulz, umz);                  \
-        bw_vi cx0 = min(convert_int16(ux), cmx);                            \
-        bw_vi cy0 = min(convert_int16(uy), cmy);                            \
-        bw_vi cz0 = min(convert_int16(uz), cmz);                            \
-        bw_vf fx = ux - convert_float16(cx0);                               \
-        bw_vf fy = uy - convert_float16(cy0);                               \
-        bw_vf fz = uz - convert_float16(cz0);                               \
-        bw_vi q = cx0 + cy0 * sy + cz0 * sz;                                \
+        BW_CELL16(s);                                                       \
         bw_vf v00 = bw_pair(brick, q, fx), v10 = bw_pair(brick, q + oy, fx); \
         bw_vf v01 = bw_pair(brick, q + oz, fx);                             \
         bw_vf v11 = bw_pair(brick, q + oz + oy, fx);                        \
@@ -1071,6 +1066,7 @@ __kernel void bw_render(__global float4 *tile, __global const BW_VOXEL *brick,
         }
     }
 #undef BW_VALUE16
+#undef BW_CELL16
 #if BW_COLOUR
 #undef BW_CVALUE16
 #endif

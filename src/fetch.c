@@ -16,6 +16,7 @@
 #include "fetch.h"
 #include "crc32c.h"
 #include "ramcache.h"
+#include "readahead.h"
 
 #include <stdio.h>
 #include <stdlib.h>
@@ -55,11 +56,8 @@ struct fetcher {
     int evicted_now, evicted_before;
     void (*pf_hook)(void *ctx, int64_t id);
     void *pf_ctx;
-    /* owner readahead (fetch.h): the plan sorted by walk position, the
-     * bytes up to each entry, how far it is hinted, and the polls so far */
-    struct ra_entry { float pos; int64_t id; } *ra;
-    int64_t *ra_cum, ra_n, ra_cap, ra_cursor, ra_own, ticks;
-    uint8_t *ra_mark;                    /* per brick, while deduplicating */
+    /* owner readahead (fetch.h): NULL until the first plan with it on */
+    struct readahead *ra;
     int ra_on;
     int fail_rc;                         /* last acquire failure not a damage */
 };
@@ -151,9 +149,7 @@ void fetcher_destroy(struct fetcher *f)
         ramcache_destroy(f->rc);
     free(f->list);
     free(f->next);
-    free(f->ra);
-    free(f->ra_cum);
-    free(f->ra_mark);
+    readahead_destroy(f->ra);
     free(f->ahead_of_need);
     free(f->stand);
     free(f);
@@ -394,96 +390,20 @@ static int stand_in(void *ctx, int64_t id, int64_t *anc)
     return 0;
 }
 
-/* Hints the plan's next bricks (fetch.h: the window ahead of this rank's
- * position). */
-static void readahead_step(struct fetcher *f)
-{
-    if (f->ra_cursor >= f->ra_n)
-        return;
-    double frac = f->ra_own > 0 ? (double)f->ticks / (double)f->ra_own : 2.0;
-    /* first entry past the current position */
-    int64_t lo = 0, hi = f->ra_n;
-    while (lo < hi) {
-        int64_t mid = lo + (hi - lo) / 2;
-        if (f->ra[mid].pos <= frac)
-            lo = mid + 1;
-        else
-            hi = mid;
-    }
-    /* the end of the window: cum[end] <= cum[lo] + window */
-    int64_t limit = f->ra_cum[lo] + FETCH_RA_WINDOW, end = lo;
-    hi = f->ra_n;
-    while (end < hi) {
-        int64_t mid = end + (hi - end + 1) / 2;
-        if (f->ra_cum[mid] <= limit)
-            end = mid;
-        else
-            hi = mid - 1;
-    }
-    if (end <= f->ra_cursor ||
-        (end < f->ra_n && f->ra_cum[end] - f->ra_cum[f->ra_cursor] < FETCH_RA_BATCH))
-        return;
-    int64_t k = end - f->ra_cursor;
-    int64_t *ids = malloc(sizeof *ids * (size_t)k);
-    if (!ids)
-        return;
-    for (int64_t i = 0; i < k; i++)
-        ids[i] = f->ra[f->ra_cursor + i].id;
-    f->st.readahead_bytes += (uint64_t)store_advise(f->s, ids, k);
-    free(ids);
-    f->ra_cursor = end;
-}
-
-static int ra_cmp(const void *a, const void *b)
-{
-    const struct ra_entry *x = a, *y = b;
-    if (x->pos != y->pos)
-        return x->pos < y->pos ? -1 : 1;
-    return x->id < y->id ? -1 : x->id > y->id;
-}
-
 int fetcher_readahead(struct fetcher *f, const int64_t *ids, const float *pos, int64_t n,
                       int64_t own_bricks)
 {
-    f->ra_n = f->ra_cursor = f->ticks = 0;
     if (!f->ra_on)
         return 0;
-    f->ra_own = own_bricks;
-    if (n == 0)
-        return 0;
-    if (n > f->ra_cap) {
-        struct ra_entry *e = realloc(f->ra, sizeof *e * (size_t)n);
-        if (e)
-            f->ra = e;
-        int64_t *c = e ? realloc(f->ra_cum, sizeof *c * (size_t)(n + 1)) : NULL;
-        if (!c)
-            return bw_error(BW_ENOMEM, "fetch: no memory to plan readahead of %lld bricks",
-                            (long long)n);
-        f->ra_cum = c;
-        f->ra_cap = n;
-    }
-    for (int64_t i = 0; i < n; i++)
-        f->ra[i] = (struct ra_entry){pos[i], ids[i]};
-    qsort(f->ra, (size_t)n, sizeof *f->ra, ra_cmp);
-    /* one entry per brick: its earliest position (sorted first) */
-    if (!f->ra_mark && !(f->ra_mark = calloc((size_t)store_layout(f->s)->nbricks, 1)))
-        return bw_error(BW_ENOMEM, "fetch: no memory to plan readahead");
-    int64_t m = 0;
-    for (int64_t i = 0; i < n; i++)
-        if (!f->ra_mark[f->ra[i].id]) {
-            f->ra_mark[f->ra[i].id] = 1;
-            f->ra[m++] = f->ra[i];
-        }
-    for (int64_t i = 0; i < m; i++)
-        f->ra_mark[f->ra[i].id] = 0;
-    f->ra_cum[0] = 0;
-    for (int64_t i = 0; i < m; i++) {
-        const struct store_brick *b = store_brick(f->s, f->ra[i].id);
-        f->ra_cum[i + 1] = f->ra_cum[i] + (b ? (int64_t)b->size : 0);
-    }
-    f->ra_n = m;
-    readahead_step(f);
-    return 0;
+    if (!f->ra && !(f->ra = readahead_create(f->s, READAHEAD_WINDOW, READAHEAD_BATCH)))
+        return -BW_ENOMEM;
+    return readahead_plan(f->ra, ids, pos, n, own_bricks);
+}
+
+void fetcher_readahead_sync(struct fetcher *f)
+{
+    if (f->ra)
+        readahead_sync(f->ra);
 }
 
 static void poll_remote(void *ctx)
@@ -491,9 +411,8 @@ static void poll_remote(void *ctx)
     struct fetcher *f = ctx;
     if (f->has_remote && f->remote.poll)
         f->remote.poll(f->remote.ctx);
-    f->ticks++;
-    if (f->ra_n > 0)
-        readahead_step(f);
+    if (f->ra && f->ra_on)
+        readahead_tick(f->ra);
     if (f->per_poll > 0)
         fetcher_prefetch(f, f->per_poll);
 }
@@ -537,8 +456,8 @@ void fetcher_set_prefetch_per_poll(struct fetcher *f, int n)
 void fetcher_set_readahead(struct fetcher *f, int on)
 {
     f->ra_on = on != 0;
-    if (!f->ra_on)
-        f->ra_n = f->ra_cursor = 0;
+    if (!f->ra_on && f->ra)
+        (void)readahead_plan(f->ra, NULL, NULL, 0, 0);
 }
 
 void fetcher_set_prefetch_hook(struct fetcher *f, void (*hook)(void *ctx, int64_t id), void *ctx)
@@ -627,6 +546,7 @@ void fetcher_source(struct fetcher *f, struct brick_source *src)
 void fetcher_get_stats(const struct fetcher *f, struct fetch_stats *st)
 {
     *st = f->st;
+    st->readahead_bytes = f->ra ? readahead_bytes(f->ra) : 0;
 }
 
 void fetcher_frame_begin(struct fetcher *f)

@@ -108,29 +108,25 @@ void fetcher_set_prefetch_per_poll(struct fetcher *f, int n);
 /* Bricks of the prediction not yet considered (0: done or cancelled). */
 int64_t fetcher_predict_left(const struct fetcher *f);
 /*
- * Owner readahead (a disk-bound frame at the disk's speed).  Other ranks
- * read this rank's shards with one-sided Gets, which fault the owner's
- * mapping in a page at a time.  Every rank knows every tile's bricks, so
- * the owner knows what will be asked of it and roughly when: ids[0..n) are
- * the bricks of this rank's own shards that some tile of the frame draws,
- * pos[i] in [0, 1] where in its tile's walk it comes (the earliest, over
- * tiles), own_bricks the bricks this rank's own tiles draw.  The walks run
- * at about the same pace on every rank, so this rank's own progress (the
- * bricks drawn so far: brick_source.poll calls, one after each launch)
- * stands for the requesters'.  From the poll hook the fetcher keeps the
- * kernel reading ahead (store_advise: sorted, merged runs) the bricks in
- * order of pos up to FETCH_RA_WINDOW bytes beyond the current position, in
- * batches of at least FETCH_RA_BATCH bytes -- a window, so a frame larger
- * than the page cache does not evict its own readahead before use.  With
- * no own bricks (a rank without tiles) the whole list is hinted at once.
- * Replaces the earlier plan.  0, or -BW_ENOMEM with a message (no plan).
+ * Owner readahead (a disk-bound frame at the disk's speed; readahead.h has
+ * the why and the pace).  ids[0..n) are the bricks of this rank's own
+ * shards that some tile of the frame draws, pos[i] in [0, 1] where in its
+ * tile's walk it comes, own_bricks the bricks this rank's own tiles draw;
+ * brick_source.poll (one call after each launch) moves the window on.  The
+ * hints are issued by a thread of the fetcher's (started at the first plan
+ * with readahead on), READAHEAD_WINDOW bytes ahead of this rank's position
+ * in batches of READAHEAD_BATCH.  The caller should also have turned the
+ * kernel's own readahead off on the shards (store_set_hinted): the hints
+ * say exactly what to read.  Replaces the earlier plan.  0, or -BW_ENOMEM
+ * with a message (no plan).
  */
 /* On or off (the default: off, and fetcher_readahead() plans nothing). */
 void fetcher_set_readahead(struct fetcher *f, int on);
-#define FETCH_RA_WINDOW ((int64_t)256 << 20)
-#define FETCH_RA_BATCH ((int64_t)16 << 20)
 int fetcher_readahead(struct fetcher *f, const int64_t *ids, const float *pos, int64_t n,
                       int64_t own_bricks);
+/* Waits until the hint thread has hinted what the window covers now (for
+ * tests; a no-op without a plan). */
+void fetcher_readahead_sync(struct fetcher *f);
 /* Observer for tests and traces: called with each brick prefetched. */
 void fetcher_set_prefetch_hook(struct fetcher *f, void (*hook)(void *ctx, int64_t id),
                                void *ctx);

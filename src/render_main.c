@@ -121,9 +121,10 @@ static void usage(FILE *f)
         "  --prefetch on|off    while a frame draws, read the next frame's bricks into the\n"
         "                       RAM cache (next orbit or --path camera; live: the last\n"
         "                       motion extrapolated) (default on)\n"
-        "  --readahead on|off   owners hint the kernel to read the bricks of their shards\n"
-        "                       that the frame's tiles will ask for next, in large sorted\n"
-        "                       runs (posix_fadvise WILLNEED) (default off)\n"
+        "  --readahead on|off   owners have the kernel read the bricks of their shards that\n"
+        "                       the frame's tiles will ask for next, exactly those, 1 GiB\n"
+        "                       ahead (posix_fadvise WILLNEED; off: the kernel's own\n"
+        "                       read-around, which reads up to twice the bytes) (default on)\n"
         "  --device N           OpenCL device index (default: $BRICKWALL_DEVICE, else 0)\n"
         "  --device-bricks M    image, buffer or auto (default auto: buffer on CPUs)\n"
         "  --device-mem SIZE    device brick cache budget (default 512M)\n"
@@ -186,7 +187,7 @@ static int parse_args(int argc, char **argv, struct args *a)
     a->bricks = BWCL_AUTO;
     a->empty_skip = 1;
     a->prefetch = 1;
-    a->readahead = 0;   /* measured no gain here: perf/RESULTS.md, out of core */
+    a->readahead = 1;   /* half the disk bytes, 1.5x faster: perf/RESULTS.md, out of core */
     int c;
     double v;
     opterr = 0;
@@ -526,6 +527,8 @@ static int open_job(struct job *j)
         return -1;
     if ((rc = store_set_scalar(j->s, a->opacity_from)) < 0)
         return rc;
+    /* owner readahead says what will be read: no kernel read-around */
+    store_set_hinted(j->s, a->readahead);
     const struct store_meta *m = store_meta(j->s);
     for (int k = 0; k < m->nshards; k++) {
         char p[4096];

@@ -129,6 +129,7 @@ struct store {
     int *shard_fd;                  /* -1 = not open */
     const unsigned char **shard_map;
     size_t *shard_len;
+    int hinted;                     /* store_set_hinted */
 };
 
 static uint32_t stored_max(enum bw_type t) { return t == BW_U16 ? 65535u : 255u; }
@@ -726,9 +727,24 @@ int store_open_shard(struct store *s, int shard)
         close(fd);
         return rc;
     }
+    if (s->hinted)
+        (void)posix_fadvise(fd, 0, 0, POSIX_FADV_RANDOM);
     s->shard_fd[shard] = fd;
     s->shard_len[shard] = (size_t)st.st_size;
     return 0;
+}
+
+void store_set_hinted(struct store *s, int on)
+{
+    s->hinted = on != 0;
+    for (int k = 0; k < s->nshards; k++) {
+        if (s->shard_fd[k] >= 0)
+            (void)posix_fadvise(s->shard_fd[k], 0, 0,
+                                s->hinted ? POSIX_FADV_RANDOM : POSIX_FADV_NORMAL);
+        if (s->shard_map[k])
+            (void)madvise((void *)s->shard_map[k], s->shard_len[k],
+                          s->hinted ? MADV_RANDOM : MADV_NORMAL);
+    }
 }
 
 int store_map_shard(struct store *s, int shard, const void **base, size_t *len)
@@ -742,6 +758,8 @@ int store_map_shard(struct store *s, int shard, const void **base, size_t *len)
             return bw_error(BW_EIO, "%s: mmap of %zu bytes failed: %s", s->shard_path[shard],
                             s->shard_len[shard], strerror(errno));
         s->shard_map[shard] = m;
+        if (s->hinted)
+            (void)madvise(m, s->shard_len[shard], MADV_RANDOM);
     }
     *base = s->shard_map[shard];
     *len = s->shard_len[shard];
@@ -799,13 +817,13 @@ int store_read_brick(struct store *s, int64_t id, void *buf, size_t bufsize)
     int rc = store_open_shard(s, b->shard);
     if (rc < 0)
         return rc;
-    if (s->shard_map[b->shard])
-        memcpy(buf, s->shard_map[b->shard] + b->offset, (size_t)b->size);
-    else if ((rc = read_all(s->shard_fd[b->shard], buf, (size_t)b->size, b->offset,
-                            s->shard_path[b->shard])) < 0)
+    if ((rc = read_all(s->shard_fd[b->shard], buf, (size_t)b->size, b->offset,
+                       s->shard_path[b->shard])) < 0)
         return rc;
     return store_check_brick(s, id, buf);
 }
+
+#define STORE_ADVISE_PIECE ((uint64_t)4 << 20)
 
 struct advise_run {
     int shard;
@@ -838,13 +856,17 @@ int64_t store_advise(struct store *s, const int64_t *ids, int64_t n)
     int64_t bytes = 0;
     for (int64_t i = 0; i < m;) {
         struct advise_run u = r[i++];
-        while (i < m && r[i].shard == u.shard && r[i].lo <= u.hi + STORE_ADVISE_GAP) {
+        while (i < m && r[i].shard == u.shard && r[i].lo <= u.hi) {
             if (r[i].hi > u.hi)
                 u.hi = r[i].hi;
             i++;
         }
-        (void)posix_fadvise(s->shard_fd[u.shard], (off_t)u.lo, (off_t)(u.hi - u.lo),
-                            POSIX_FADV_WILLNEED);
+        /* the kernel reads at most its readahead size (8 MiB here) of one
+         * WILLNEED: longer runs go in pieces */
+        for (uint64_t lo = u.lo; lo < u.hi; lo += STORE_ADVISE_PIECE) {
+            uint64_t len = u.hi - lo < STORE_ADVISE_PIECE ? u.hi - lo : STORE_ADVISE_PIECE;
+            (void)posix_fadvise(s->shard_fd[u.shard], (off_t)lo, (off_t)len, POSIX_FADV_WILLNEED);
+        }
         bytes += (int64_t)(u.hi - u.lo);
     }
     free(r);

@@ -164,15 +164,25 @@ int store_read_brick(struct store *s, int64_t id, void *buf, size_t bufsize);
 /* Checks a payload against brick id's CRC: 0 or -BW_ECHECKSUM (the message
  * as store_read_brick's). */
 int store_check_brick(const struct store *s, int64_t id, const void *buf);
+/* Hinted access, for a reader that says what it will read (store_advise,
+ * readahead.h): on, the kernel's own readahead is off on the shards --
+ * POSIX_FADV_RANDOM on their files, MADV_RANDOM on their mappings (now and
+ * when opened or mapped later) -- so a brick read or faulted in costs the
+ * disk its own bytes and no more.  Off (the default) restores the
+ * kernel's heuristics, whose read-around (8 MiB a fault on this machine)
+ * read a frame larger than the page cache twice (perf/RESULTS.md, out of
+ * core).  With it on, a page nobody hinted is faulted in 4 KiB at a time:
+ * turn it on only with a readahead plan. */
+void store_set_hinted(struct store *s, int on);
 /* Readahead: asks the kernel to read bricks ids[0..n) of the shards open
  * in this process into the page cache now (posix_fadvise WILLNEED on the
  * shard file, which its mapping shares), their byte ranges sorted and
- * merged into runs (gaps up to STORE_ADVISE_GAP bytes joined), so the disk
- * sees a few large sequential reads instead of page faults one at a time.
+ * merged into runs (only adjacent bricks joined: reading a gap would cost a
+ * disk-bound frame its bytes), so the disk sees large reads instead of
+ * page faults one at a time.
  * Replicated bricks and shards not open here are skipped.  Returns the
  * bytes hinted (the runs' lengths); hints are only hints: a failing one is
  * no error, and without memory for the sort nothing is hinted (0). */
-#define STORE_ADVISE_GAP (1u << 20)
 int64_t store_advise(struct store *s, const int64_t *ids, int64_t n);
 
 /* ---- writing (used by brickwall-prep) ---- */

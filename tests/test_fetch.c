@@ -7,6 +7,8 @@
  * none; a failure that is not damage is passed on, not stood in for.
  * Prefetch by coherence: a prediction is read in order, counted, used, and
  * cancelled; it takes free budget only, and nothing while frames evict.
+ * Owner readahead: exactly the planned bytes are hinted, each brick once,
+ * a window ahead of the position; hinted access reads the same bytes.
  *
  * The store: demo 48^3 in bricks of 16 (3 levels: 1, 8 and 64 bricks), the
  * root alone in coarse.bwd, the rest in 3 shards.
@@ -23,6 +25,7 @@
 
 #include "fetch.h"
 #include "prep.h"
+#include "readahead.h"
 #include "store.h"
 
 #include <fcntl.h>
@@ -534,19 +537,103 @@ static void test_readahead(void **state)
     assert_non_null(src.poll);
     assert_int_equal(fetcher_readahead(f, ids, pos, 0, 0), 0);
     assert_int_equal(fetcher_readahead(f, ids, pos, 64, 64), 0);
+    fetcher_readahead_sync(f);
     fetcher_get_stats(f, &st);
-    /* merged runs may span the gaps between planned bricks, never more
-     * than the shards hold */
-    uint64_t shards = 0;
-    for (int64_t id = 0; id < lay->nbricks; id++)
-        if (store_brick(s, id)->shard >= 0)
-            shards += store_brick(s, id)->size;
-    assert_true(st.readahead_bytes >= sum && st.readahead_bytes <= shards);
+    /* the window (1 GiB) holds the whole plan: every planned byte, and no
+     * byte between planned bricks */
+    assert_int_equal(st.readahead_bytes, sum);
     /* hinted once: polls add nothing */
-    src.poll(src.ctx);
+    for (int i = 0; i < 64; i++)
+        src.poll(src.ctx);
+    fetcher_readahead_sync(f);
     fetcher_get_stats(f, &st);
-    assert_true(st.readahead_bytes <= shards);
+    assert_int_equal(st.readahead_bytes, sum);
     fetcher_destroy(f);
+    store_close(s);
+}
+
+/* The bytes of entries [0, e) of a plan in pos order, e the window's end
+ * at position t/64 (readahead.c's rule; pos[i] = i/64, so the first entry
+ * past the position is t + 1). */
+static int64_t window_bytes(const int64_t *cum, int n, int t, int64_t window)
+{
+    int lo = t + 1 < n ? t + 1 : n, e = lo;
+    while (e < n && cum[e + 1] <= cum[lo] + window)
+        e++;
+    return cum[e];
+}
+
+/* The hint thread: a window of 8 bricks moves with the ticks, a brick
+ * listed twice is hinted once, a plan without own bricks is hinted whole,
+ * and a new plan starts again from its beginning. */
+static void test_readahead_window(void **state)
+{
+    (void)state;
+    struct store *s = store_open(dir);
+    assert_non_null(s);
+    for (int k = 0; k < store_meta(s)->nshards; k++)
+        assert_int_equal(store_open_shard(s, k), 0);
+    const struct oct_layout *lay = store_layout(s);
+    const struct oct_level *lv = &lay->level[lay->nlevels - 1];
+    int64_t ids[128], cum[65] = {0};
+    float pos[128];
+    for (int i = 0; i < 64; i++) {
+        ids[i] = lv->first + (i * 37) % 64;
+        pos[i] = (float)i / 64.0f;
+        cum[i + 1] = cum[i] + (int64_t)store_brick(s, ids[i])->size;
+        ids[64 + i] = ids[i];          /* again, later: hinted at pos[i] only */
+        pos[64 + i] = 0.5f + pos[i] / 2;
+    }
+    int64_t window = 8 * (int64_t)store_brick(s, ids[0])->size;
+    struct readahead *ra = readahead_create(s, window, 1);
+    assert_non_null(ra);
+    assert_int_equal(readahead_plan(ra, ids, pos, 128, 64), 0);
+    readahead_sync(ra);
+    int64_t want = window_bytes(cum, 64, 0, window);
+    assert_true(want < cum[64]);
+    assert_int_equal((int64_t)readahead_bytes(ra), want);
+    for (int t = 1; t <= 64; t++) {
+        readahead_tick(ra);
+        if (t % 16 == 0) {
+            readahead_sync(ra);
+            assert_int_equal((int64_t)readahead_bytes(ra), window_bytes(cum, 64, t, window));
+        }
+    }
+    assert_int_equal((int64_t)readahead_bytes(ra), cum[64]);
+    /* a new plan, no own bricks: all of it at once */
+    assert_int_equal(readahead_plan(ra, ids, pos, 64, 0), 0);
+    readahead_sync(ra);
+    assert_int_equal((int64_t)readahead_bytes(ra), 2 * cum[64]);
+    /* an empty plan hints nothing */
+    assert_int_equal(readahead_plan(ra, ids, pos, 0, 64), 0);
+    readahead_tick(ra);
+    readahead_sync(ra);
+    assert_int_equal((int64_t)readahead_bytes(ra), 2 * cum[64]);
+    readahead_destroy(ra);
+    store_close(s);
+}
+
+/* Hinted access (no kernel read-around, reads by pread) reads every brick
+ * with its CRC intact, mapped or not. */
+static void test_hinted_reads(void **state)
+{
+    (void)state;
+    struct store *s = store_open(dir);
+    assert_non_null(s);
+    store_set_hinted(s, 1);
+    const void *base;
+    size_t len;
+    assert_int_equal(store_map_shard(s, 0, &base, &len), 0);
+    const struct oct_layout *lay = store_layout(s);
+    static unsigned char buf[1 << 16];
+    for (int64_t id = 0; id < lay->nbricks; id++) {
+        const struct store_brick *b = store_brick(s, id);
+        assert_true(b->size <= sizeof buf);
+        assert_int_equal(store_read_brick(s, id, buf, sizeof buf), 0);
+        if (b->shard == 0)
+            assert_memory_equal(buf, (const unsigned char *)base + b->offset, b->size);
+    }
+    store_set_hinted(s, 0);
     store_close(s);
 }
 
@@ -559,6 +646,8 @@ int main(void)
         cmocka_unit_test(test_prefetch_and_cancel),
         cmocka_unit_test(test_prefetch_spares_the_frames_bricks),
         cmocka_unit_test(test_readahead),
+        cmocka_unit_test(test_readahead_window),
+        cmocka_unit_test(test_hinted_reads),
     };
     return cmocka_run_group_tests(tests, setup, teardown);
 }

@@ -1,0 +1,66 @@
+/*
+ * readahead.h - owner readahead: a thread that has the kernel read this
+ * rank's shard bricks into the page cache just ahead of the ranks that
+ * will ask for them.
+ *
+ * Why.  Other ranks read this rank's shards with one-sided Gets, and a Get
+ * of a brick that is not in the page cache faults the owner's mapping in
+ * inside the Get: one brick at a time, synchronous, while the requester
+ * waits.  With the kernel's own read-around on (8 MiB a fault here) a
+ * frame larger than the page cache read twice its bytes from the disk
+ * (perf/RESULTS.md, out of core).  The owner knows what will be asked of
+ * it and roughly when, because every rank knows every tile's bricks; so
+ * it hints them (store_advise: sorted, merged runs, posix_fadvise
+ * WILLNEED) in walk order, FETCH_RA_WINDOW bytes ahead, and the Gets find
+ * them in memory.
+ *
+ * Pace.  The walks run at about the same pace on every rank, so this
+ * rank's own progress -- readahead_tick(), once per brick it draws, out of
+ * `own` bricks its tiles draw -- stands for the requesters'.  The hints
+ * are issued from a thread of their own because posix_fadvise blocks while
+ * the disk's queue is full: issued between brick launches they stalled the
+ * owner's drawing (kernel_s 3x) and so everyone's.
+ *
+ * Thread safety: one caller thread (the renderer's) calls everything here;
+ * the hint thread only reads the plan under the lock and calls
+ * store_advise(), which only reads the store's brick table and shard file
+ * descriptors (opened before the plan: store_open_shard()).
+ */
+#ifndef READAHEAD_H
+#define READAHEAD_H
+
+#include "store.h"
+
+#include <stdint.h>
+
+/* The renderer's window and batch (readahead_create): 1 GiB a rank, so 4
+ * ranks keep 4 GiB of a frame's bricks on the way; 256 MiB windows were no
+ * faster and left the disk idle more (perf/RESULTS.md, out of core). */
+#define READAHEAD_WINDOW ((int64_t)1024 << 20)
+#define READAHEAD_BATCH ((int64_t)16 << 20)
+
+struct readahead;
+
+/* Starts the hint thread over s (whose shards stay open for its life):
+ * the plan is hinted `window` bytes ahead of this rank's position, in
+ * hints of at least `batch` bytes (fewer only at the plan's end).  NULL
+ * with message. */
+struct readahead *readahead_create(struct store *s, int64_t window, int64_t batch);
+/* Stops and joins the thread (a hint in progress finishes first). */
+void readahead_destroy(struct readahead *ra);
+/* Replaces the plan: ids[0..n) the bricks of this rank's own shards that
+ * some tile draws, pos[i] in [0, 1] where in its tile's walk it comes;
+ * a brick listed twice is hinted once, at its earliest position.
+ * own = the bricks this rank's own tiles draw (0: no tiles here, the whole
+ * plan is hinted at once).  The position starts at 0.  0, or -BW_ENOMEM
+ * with a message (the old plan is dropped). */
+int readahead_plan(struct readahead *ra, const int64_t *ids, const float *pos, int64_t n,
+                   int64_t own);
+/* One brick drawn by this rank: the window moves on. */
+void readahead_tick(struct readahead *ra);
+/* Waits until everything the window covers now has been hinted. */
+void readahead_sync(struct readahead *ra);
+/* Bytes hinted since creation (the runs' lengths). */
+uint64_t readahead_bytes(struct readahead *ra);
+
+#endif

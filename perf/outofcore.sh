@@ -36,12 +36,19 @@
 #   when the level's bytes exceed the page cache (the memory not used at
 #   the start), else the warm MPI Get rate of perf/results/model_rates.csv,
 #   B_up its buffer upload rate),measured_over_model,
-#   measured_over_disk_model,frames_note,machine
+#   measured_over_disk_model,scatter_mb_s (B_sc: the disk's rate for
+#   brick-sized pieces at random places, hinted ahead the way readahead
+#   hints them: perf/scatter_read.py, OOC_DD_MB MiB from each shard, the 4
+#   at once, cold),measured_over_scatter_model (frame_s over the frame's
+#   disk + remote bytes / B_sc),frames_note,machine
 # A summary per level and mode goes to stdout: steady frames (frame 1 on)
 # median, against the issue's 2.44 s at level 5 and against the disk-bound
 # model at level 6.
 #
 #   BUILD=build sh perf/outofcore.sh        the full run (about 20-30 min)
+#   OOC_STORE=DIR sh perf/outofcore.sh      renders an existing store of that
+#                                           volume (made as above), and
+#                                           leaves it; no lock is taken
 #   OOC_FRAMES6=4 sh perf/outofcore.sh      fewer level-6 frames (said in
 #                                           the CSV's frames_note)
 #   QUICK=1 sh perf/outofcore.sh            gradient 256x256x128, 2 ranks,
@@ -65,7 +72,8 @@ else
 fi
 mkdir -p "$WORK" "$(dirname "$out")"
 store=$WORK/store
-cleanup() { rm -rf "$store" "$WORK/o_"*; }
+[ -n "${OOC_STORE:-}" ] && [ "$QUICK" != 1 ] && { store=$OOC_STORE; LOCK=""; }
+cleanup() { [ "$store" = "$WORK/store" ] && rm -rf "$store"; rm -rf "$WORK/o_"*; }
 trap cleanup EXIT
 trap 'exit 1' INT TERM
 # one big store on the machine at a time: the lock for the store's life
@@ -75,10 +83,12 @@ if [ -n "$LOCK" ] && [ -e "$LOCK" ]; then
   flock 9
 fi
 
-t0=$(date +%s)
-"$BUILD/brickwall-prep" --synthetic "$SPEC" --brick $BRICK --shards 4 --mem 1G -o "$store" \
-  --force --quiet
-echo "outofcore: store $SPEC made in $(( $(date +%s) - t0 )) s: $(du -sh "$store" | cut -f1)" >&2
+if [ "$store" = "$WORK/store" ]; then
+  t0=$(date +%s)
+  "$BUILD/brickwall-prep" --synthetic "$SPEC" --brick $BRICK --shards 4 --mem 1G -o "$store" \
+    --force --quiet
+  echo "outofcore: store $SPEC made in $(( $(date +%s) - t0 )) s: $(du -sh "$store" | cut -f1)" >&2
+fi
 
 drop() { for f in "$store"/shard-*.bwd; do dd if="$f" iflag=nocache count=0 status=none; done; }
 
@@ -100,6 +110,8 @@ done
 DD=$(awk -v b="$dd_bytes" -v a="$t1" -v c="$t2" 'BEGIN {printf "%.1f", b / (c - a) / 1e6}')
 echo "outofcore: B_dd $DD MB/s ($dd_bytes bytes from 4 shards at once, cold)" >&2
 drop
+SC=$(/usr/bin/python3 perf/scatter_read.py "$DD_MB" "$store"/shard-*.bwd)
+echo "outofcore: B_sc $SC MB/s (512 KiB pieces at random places, hinted, 4 shards at once, cold)" >&2
 
 # rates of the cost model (perf/model.sh's probes), MB/s
 rate() {  # QUANTITY BRICK DEFAULT
@@ -117,7 +129,7 @@ AVAIL=$(awk '/^MemAvailable:/ {printf "%.0f", $2 * 1024}' /proc/meminfo)
 printf '{"tiles": [2, 2], "tile_px": [512, 384], "mullion_px": [8, 8]}\n' > "$WORK/wall.json"
 WALL=2x2
 [ "$QUICK" = 1 ] && WALL=$WORK/wall.json
-echo "level,mode,frame,frame_s,kernel_s,bricks_drawn,device_hit_bytes,ram_hit_bytes,fetched_bytes,remote_bytes,disk_bytes,prefetch_bytes,prefetch_used_bytes,readahead_bytes,dev_hit_rate,ram_hit_rate,disk_mb_s,dd_mb_s,model_disk_s,model_s,measured_over_model,measured_over_disk_model,frames_note,machine" > "$out"
+echo "level,mode,frame,frame_s,kernel_s,bricks_drawn,device_hit_bytes,ram_hit_bytes,fetched_bytes,remote_bytes,disk_bytes,prefetch_bytes,prefetch_used_bytes,readahead_bytes,dev_hit_rate,ram_hit_rate,disk_mb_s,dd_mb_s,model_disk_s,model_s,measured_over_model,measured_over_disk_model,scatter_mb_s,measured_over_scatter_model,frames_note,machine" > "$out"
 
 for L in $LEVELS; do
   for mode in on off; do
@@ -138,7 +150,7 @@ for L in $LEVELS; do
     rm -rf "$WORK/o_img"
     sh tools/csvcol.sh "$st" frame frame_s kernel_s bricks_drawn device_hit_bytes ram_hit_bytes \
       disk_bytes remote_bytes prefetch_bytes prefetch_used_bytes readahead_bytes dev_misses |
-    awk -F, -v L="$L" -v mode="$mode" -v dd="$DD" -v get="$GET" -v up="$UP" -v avail="$AVAIL" \
+    awk -F, -v L="$L" -v mode="$mode" -v dd="$DD" -v sc="$SC" -v get="$GET" -v up="$UP" -v avail="$AVAIL" \
         -v note="$note" -v mach="$M" -v np="$NP" '
       { f = $1; if ($2 > fs[f]) fs[f] = $2; if ($3 > ks[f]) ks[f] = $3; bd[f] += $4; dh[f] += $5
         rh[f] += $6; db[f] += $7; rb[f] += $8; pb[f] += $9; pu[f] += $10; ra[f] += $11
@@ -157,25 +169,26 @@ for L in $LEVELS; do
           rate = fs[f] > 0 ? io / fs[f] / 1e6 : 0
           om = model > 0 ? fs[f] / model : 0
           od = mdisk > 0 ? fs[f] / mdisk : 0
-          printf "%s,%s,%d,%.3f,%.3f,%d,%.0f,%.0f,%.0f,%.0f,%.0f,%.0f,%.0f,%.0f,%.3f,%.3f,%.1f,%s,%.3f,%.3f,%.3f,%.3f,%s,%s\n",
+          osc = io > 0 && sc > 0 ? fs[f] / (io / (sc * 1e6)) : 0
+          printf "%s,%s,%d,%.3f,%.3f,%d,%.0f,%.0f,%.0f,%.0f,%.0f,%.0f,%.0f,%.0f,%.3f,%.3f,%.1f,%s,%.3f,%.3f,%.3f,%.3f,%s,%.3f,%s,%s\n",
             L, mode, f, fs[f], ks[f], bd[f], dh[f], rh[f], fetched, rb[f], db[f], pb[f], pu[f], ra[f],
-            devr, ramr, rate, dd, mdisk, model, om, od, note, mach
+            devr, ramr, rate, dd, mdisk, model, om, od, sc, osc, note, mach
         }
       }' >> "$out"
   done
 done
 
 # summary: steady frames (1 on), medians
-echo "outofcore: $out (B_dd $DD MB/s, warm Get $GET MB/s, upload $UP MB/s)"
+echo "outofcore: $out (B_dd $DD MB/s, B_sc $SC MB/s, warm Get $GET MB/s, upload $UP MB/s)"
 for L in $LEVELS; do
   for mode in on off; do
     # (our own CSV, not a stats file: its path unquoted, which
     # tests/stats_cols.sh does not take for a stats read)
-    sh tools/csvcol.sh ${out} level mode frame frame_s dev_hit_rate ram_hit_rate measured_over_model measured_over_disk_model fetched_bytes |
-      awk -F, -v L="$L" -v m="$mode" '$1 == L && $2 == m && $3 >= 1 {n++; t[n] = $4; d += $5; r += $6; x[n] = $7; y[n] = $8; b += $9}
+    sh tools/csvcol.sh ${out} level mode frame frame_s dev_hit_rate ram_hit_rate measured_over_model measured_over_disk_model fetched_bytes measured_over_scatter_model |
+      awk -F, -v L="$L" -v m="$mode" '$1 == L && $2 == m && $3 >= 1 {n++; t[n] = $4; d += $5; r += $6; x[n] = $7; y[n] = $8; b += $9; z[n] = $10}
         function med(a, n,   i, j, v) { for (i = 2; i <= n; i++) { v = a[i]; for (j = i - 1; j >= 1 && a[j] > v; j--) a[j + 1] = a[j]; a[j + 1] = v } return n % 2 ? a[(n + 1) / 2] : (a[n / 2] + a[n / 2 + 1]) / 2 }
-        END { if (!n) exit; mt = med(t, n); printf "level %s prefetch/readahead %s: steady frame median %.3f s (%d frames), device hits %.2f, RAM hits %.2f, fetched %.2f GB/frame, measured/model %.2f, measured/disk-bound %.2f%s\n",
-          L, m, mt, n, d / n, r / n, b / n / 1e9, med(x, n), med(y, n),
+        END { if (!n) exit; mt = med(t, n); printf "level %s prefetch/readahead %s: steady frame median %.3f s (%d frames), device hits %.2f, RAM hits %.2f, fetched %.2f GB/frame, measured/model %.2f, measured/disk-bound %.2f, measured/scatter-bound %.2f%s\n",
+          L, m, mt, n, d / n, r / n, b / n / 1e9, med(x, n), med(y, n), med(z, n),
           L == 5 ? sprintf("; 2.44 s / this = %.2fx (goal >= 3)", 2.44 / mt) : "" }'
   done
 done

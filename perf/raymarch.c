@@ -13,7 +13,9 @@
  * Sixteen rays (a row of 16 pixels) march in lockstep in AVX-512 registers,
  * with gathers for the voxels (one 32-bit gather per pair of x-neighbours,
  * the trick the packet kernel uses too) and the table.  Rows are dealt to --threads
- * threads.  Needs AVX-512F (this machine's EPYC has it).
+ * threads.  Without AVX-512F (built -march=native: the CPU has none) the
+ * same arithmetic runs one ray at a time in plain C (libm's expf for the
+ * polynomial), a lower ceiling: the probe says which on stderr.
  *
  *   raymarch --store S [--level L] --wall W --camera C --tf T [--sampling F]
  *            [--threads N] [--repeat R] [--frame F --frames K] [--out FILE.exr]
@@ -27,7 +29,9 @@
 #include "store.h"
 #include "tf.h"
 
+#ifdef __AVX512F__
 #include <immintrin.h>
+#endif
 #include <math.h>
 #include <pthread.h>
 #include <stdio.h>
@@ -71,6 +75,8 @@ static void slab(const struct probe *pr, const float d[3], float *tin, float *to
     *tout = t1;
 }
 
+#ifdef __AVX512F__
+#define MARCH_PATH "AVX-512, 16 rays in lockstep"
 static inline __m512 vexp16(__m512 x)
 {
     x = _mm512_max_ps(x, _mm512_set1_ps(-87.0f));
@@ -205,6 +211,62 @@ static uint64_t march_row(struct probe *pr, int y)
     }
     return samples;
 }
+
+#else
+#define MARCH_PATH "plain C, one ray at a time (no AVX-512F)"
+static float lerpf(float a, float b, float f) { return a + f * (b - a); }
+
+/* The AVX-512 march_row's arithmetic, one ray at a time. */
+static uint64_t march_row(struct probe *pr, int y)
+{
+    uint64_t samples = 0;
+    const int nx = pr->dims[0], nxy = pr->dims[0] * pr->dims[1];
+    const uint16_t *v = pr->vox;
+    const float *tab = pr->tab;
+    for (int px = 0; px < pr->W; px++) {
+        float X = ((float)px + 0.5f) * pr->sx - pr->ax;
+        float Y = pr->ay - ((float)y + 0.5f) * pr->sy;
+        float d[3];
+        for (int a = 0; a < 3; a++)
+            d[a] = pr->dir[a] + X * pr->right[a] + Y * pr->up[a];
+        float ratio = pr->ratio_scale * sqrtf(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
+        float tin, tout;
+        slab(pr, d, &tin, &tout);
+        int k0 = (int)ceilf(tin / pr->dz), k1 = tin < tout ? (int)ceilf(tout / pr->dz) : k0;
+        float C0 = 0, C1 = 0, C2 = 0, A = 0;
+        for (int k = k0; k < k1; k++) {
+            float t = (float)k * pr->dz, f[3];
+            int i[3];
+            for (int a = 0; a < 3; a++) {
+                float u = (t * d[a] + pr->eye[a]) * pr->inv_w[a] - 0.5f;
+                u = fminf(fmaxf(u, 0.0f), (float)(pr->dims[a] - 1));
+                int m = pr->dims[a] >= 2 ? pr->dims[a] - 2 : 0;
+                i[a] = (int)u < m ? (int)u : m;
+                f[a] = u - (float)i[a];
+            }
+            int b = i[2] * nxy + i[1] * nx + i[0];
+            float c00 = lerpf(v[b], v[b + 1], f[0]), c10 = lerpf(v[b + nx], v[b + nx + 1], f[0]);
+            float c01 = lerpf(v[b + nxy], v[b + nxy + 1], f[0]);
+            float c11 = lerpf(v[b + nxy + nx], v[b + nxy + nx + 1], f[0]);
+            float val = lerpf(lerpf(c00, c10, f[1]), lerpf(c01, c11, f[1]), f[2]);
+            float x = fminf(fmaxf((val - pr->tab_lo) * pr->tab_scale, 0.0f), (float)(pr->tab_n - 1));
+            int ti = (int)x < pr->tab_n - 2 ? (int)x : pr->tab_n - 2;
+            float tf = x - (float)ti;
+            const float *e0 = tab + 4 * ti, *e1 = e0 + 4;
+            float a = 1.0f - expf(ratio * lerpf(e0[3], e1[3], tf));
+            float wgt = (1.0f - A) * a;
+            C0 += wgt * lerpf(e0[0], e1[0], tf);
+            C1 += wgt * lerpf(e0[1], e1[1], tf);
+            C2 += wgt * lerpf(e0[2], e1[2], tf);
+            A += wgt;
+            samples++;
+        }
+        float *o = pr->rgba + 4 * ((size_t)y * pr->W + px);
+        o[0] = C0; o[1] = C1; o[2] = C2; o[3] = A;
+    }
+    return samples;
+}
+#endif
 
 static void *worker(void *arg)
 {
@@ -344,6 +406,7 @@ int main(int argc, char **argv)
         double dt = bw_now() - t0;
         best = dt < best ? dt : best;
     }
+    fprintf(stderr, "raymarch: %s\n", MARCH_PATH);
     printf("samples %llu seconds %.4f samples_per_s %.1f\n", (unsigned long long)pr.samples, best,
            (double)pr.samples / best);
     if (out && image_write_exr(im, out) < 0)

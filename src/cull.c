@@ -50,13 +50,16 @@ static int push(struct cull_list *l, int64_t id)
     return 0;
 }
 
-struct order_key { int64_t dist, id; };
+struct order_key { int64_t d[3], id; };
 
+/* Front to back: by |dz|, then |dy|, then |dx| from the eye's cell, then
+ * id (see cull_tile). */
 static int cmp_key(const void *a, const void *b)
 {
     const struct order_key *x = a, *y = b;
-    if (x->dist != y->dist)
-        return x->dist < y->dist ? -1 : 1;
+    for (int k = 2; k >= 0; k--)
+        if (x->d[k] != y->d[k])
+            return x->d[k] < y->d[k] ? -1 : 1;
     return x->id < y->id ? -1 : x->id > y->id;
 }
 
@@ -143,10 +146,8 @@ int cull_tile(const struct store *s, const struct view *v, double x0, double y0,
             list->culled_empty++;
             continue;
         }
-        int64_t d = 0;
         for (int a = 0; a < 3; a++)
-            d += llabs((int64_t)b->g[a] - e[a]);
-        keys[nk].dist = d;
+            keys[nk].d[a] = llabs((int64_t)b->g[a] - e[a]);
         keys[nk].id = cur[i];
         nk++;
     }

@@ -466,7 +466,9 @@ struct job {
     struct cull_list tile_next, pred;
     struct camera prev_cam;  /* live: the camera of the frame before */
     int64_t *ra_ids, ra_cap; /* owner readahead plan (plan_readahead) */
-    int64_t ra_planned;      /* bytes hinted while planning, for the next row */
+    uint64_t ra_seen;        /* readahead_bytes at the last stats row */
+    struct view pred_view;   /* the view predict() predicted, when have_pred */
+    int have_pred;
     float *ra_pos;
     int have_prev_cam;
     struct lod_tiles lt;
@@ -634,16 +636,15 @@ static int build_cut(struct job *j, const struct view *v, double lod_error)
     return build_cut_into(j, v, lod_error, &j->hist, &j->cut);
 }
 
-/* Owner readahead (fetch.h): the bricks of this rank's shards that the
- * tiles of every rank draw in view v (cut c's pass, or the fixed level
- * with c NULL), each with its position in its tile's walk. */
-static int plan_readahead(struct job *j, const struct view *v, const struct lod_cut *c, int pass)
+/* Adds to the readahead plan the bricks of this rank's shards that the
+ * tiles of every rank draw in view v (cut c's pass, or the fixed level with
+ * c NULL), each at base + its position in its tile's walk; *own += the
+ * bricks this rank's own tiles draw. */
+static int plan_view(struct job *j, const struct view *v, const struct lod_cut *c, int pass,
+                     float base, int64_t *n, int64_t *own)
 {
     const struct wall *w = &j->sc.wall;
-    int64_t n = 0, own = 0;
     int rc;
-    if (!j->a.readahead)
-        return 0;
     for (int t = 0; t < w->cols * w->rows; t++) {
         int64_t x0, y0;
         wall_tile_origin(w, t % w->cols, t / w->cols, &x0, &y0);
@@ -652,9 +653,9 @@ static int plan_readahead(struct job *j, const struct view *v, const struct lod_
             return rc;
         int64_t m = j->tile_next.n;
         if (dist_tile_owner(t, j->size) == j->rank)
-            own += m;
-        if (n + m > j->ra_cap) {
-            int64_t cap = 2 * (n + m);
+            *own += m;
+        if (*n + m > j->ra_cap) {
+            int64_t cap = 2 * (*n + m);
             int64_t *ids = realloc(j->ra_ids, sizeof *ids * (size_t)cap);
             if (ids)
                 j->ra_ids = ids;
@@ -668,16 +669,29 @@ static int plan_readahead(struct job *j, const struct view *v, const struct lod_
             const struct store_brick *b = store_brick(j->s, j->tile_next.ids[i]);
             if (!b || b->shard < 0 || dist_shard_owner(b->shard, j->size) != j->rank)
                 continue;
-            j->ra_ids[n] = j->tile_next.ids[i];
-            j->ra_pos[n++] = (float)((double)i / (double)m);
+            j->ra_ids[*n] = j->tile_next.ids[i];
+            j->ra_pos[(*n)++] = base + (float)((double)i / (double)m);
         }
     }
-    struct fetch_stats s0, s1;
-    fetcher_get_stats(j->fetch, &s0);
-    rc = fetcher_readahead(j->fetch, j->ra_ids, j->ra_pos, n, own);
-    fetcher_get_stats(j->fetch, &s1);
-    j->ra_planned += (int64_t)(s1.readahead_bytes - s0.readahead_bytes);
-    return rc;
+    return 0;
+}
+
+/* Owner readahead (fetch.h): the bricks of this rank's shards that the
+ * tiles of every rank draw in view v, then those of the view predict()
+ * predicted (which the ranks prefetch while v draws: with the kernel's
+ * read-around off, a Get of a page nobody hinted reads 4 KiB at a time). */
+static int plan_readahead(struct job *j, const struct view *v, const struct lod_cut *c, int pass)
+{
+    int64_t n = 0, own = 0, own_next = 0;
+    int rc;
+    if (!j->a.readahead)
+        return 0;
+    if ((rc = plan_view(j, v, c, pass, 0.0f, &n, &own)) < 0 ||
+        (j->have_pred && (rc = plan_view(j, &j->pred_view, j->lod ? &j->cut_next : NULL,
+                                         j->lod ? j->cut_next.deepest : 0, 1.0f, &n,
+                                         &own_next)) < 0))
+        return rc;
+    return fetcher_readahead(j->fetch, j->ra_ids, j->ra_pos, n, own);
 }
 
 /* Appends b's bricks to a.  0 or -BW_ENOMEM. */
@@ -706,6 +720,7 @@ static int predict(struct job *j, const struct view *next, double lod_error)
     const struct wall *w = &j->sc.wall;
     const struct lod_cut *c = NULL;
     int rc, pass = 0;
+    j->have_pred = 0;
     if (!j->a.prefetch)
         return 0;
     if (j->lod) {
@@ -731,6 +746,8 @@ static int predict(struct job *j, const struct view *next, double lod_error)
         if ((rc = pred_append(&j->pred, &j->tile_next)) < 0)
             return rc;
     }
+    j->pred_view = *next;
+    j->have_pred = 1;
     return fetcher_predict(j->fetch, j->pred.ids, j->pred.n);
 }
 
@@ -972,8 +989,9 @@ static int render_pass(struct job *j, int frame, const struct view *v, int pass,
     r.ram_hit_bytes = (int64_t)(f1.ram_hit_bytes - f0.ram_hit_bytes);
     r.prefetch_bytes = (int64_t)(f1.prefetch_bytes - f0.prefetch_bytes);
     r.prefetch_used_bytes = (int64_t)(f1.prefetch_used_bytes - f0.prefetch_used_bytes);
-    r.readahead_bytes = (int64_t)(f1.readahead_bytes - f0.readahead_bytes) + j->ra_planned;
-    j->ra_planned = 0;
+    /* the hint thread runs on its own: what it hinted since the last row */
+    r.readahead_bytes = (int64_t)(f1.readahead_bytes - j->ra_seen);
+    j->ra_seen = f1.readahead_bytes;
     r.corrupt_bricks = (int64_t)(f1.corrupt_bricks - f0.corrupt_bricks);
     r.cull_s = st.cull_s;
     r.fetch_s = st.fetch_s;
@@ -1058,10 +1076,11 @@ static int render_frame(struct job *j, int frame)
     struct view next;
     if (j->lod && (rc = build_cut(j, &v, j->a.lod_error)) < 0)
         return rc;
-    if ((rc = plan_readahead(j, &v, j->lod ? &j->cut : NULL, j->lod ? j->cut.deepest : 0)) < 0)
-        return rc;
+    j->have_pred = 0;
     if (frame + 1 < nframes && j->a.prefetch &&
         ((rc = frame_view(j, frame + 1, &next)) < 0 || (rc = predict(j, &next, j->a.lod_error)) < 0))
+        return rc;
+    if ((rc = plan_readahead(j, &v, j->lod ? &j->cut : NULL, j->lod ? j->cut.deepest : 0)) < 0)
         return rc;
     if (!j->lod)
         return render_pass(j, frame, &v, -1, 1, 1, 0);
@@ -1824,6 +1843,7 @@ static int predict_live(struct job *j, const double vlo[3], const double vhi[3])
     int had = j->have_prev_cam, moved = 0;
     j->prev_cam = cur;
     j->have_prev_cam = 1;
+    j->have_pred = 0;
     fetcher_predict_cancel(j->fetch);
     if (!j->a.prefetch || !had)
         return 0;
@@ -1875,8 +1895,8 @@ static int steer_session(struct job *j)
             return rc;
         fetcher_frame_begin(j->fetch);
         renderer_frame_begin(j->r);
-        if ((rc = plan_readahead(j, &v, &j->cut, j->cut.deepest)) < 0 ||
-            (rc = predict_live(j, vlo, vhi)) < 0)
+        if ((rc = predict_live(j, vlo, vhi)) < 0 ||
+            (rc = plan_readahead(j, &v, &j->cut, j->cut.deepest)) < 0)
             return rc;
         int last = j->cut.deepest;
         double t0 = bw_now();

@@ -17,7 +17,7 @@
 # DONTNEED on that file only; the machine's other page cache is left
 # alone).  The disk's speed: the 4 shards read at once (one dd each, as the
 # 4 owners do), OOC_DD_MB MiB from each, cold, bs=16M: B_dd, MB/s of the
-# four together.
+# four together, measured again before each level (the disk is noisy).
 #
 # CSV (perf/results/outofcore.csv; QUICK: $QUICK_DIR/outofcore.csv), one
 # row per level, mode and frame, the stats summed over ranks (frame_s and
@@ -32,10 +32,13 @@
 #   disk-bound model: the frame's disk + remote bytes / B_dd, every byte
 #   from the disk),model_s (the cost model of perf/model.sh, extended
 #   form, fed with this frame's bytes: disk + remote bytes / B_src +
-#   uploaded bytes / B_up + the slowest rank's kernel_s; B_src = B_dd
+#   the slowest rank's upload_s + the slowest rank's kernel_s; B_src = B_dd
 #   when the level's bytes exceed the page cache (the memory not used at
-#   the start), else the warm MPI Get rate of perf/results/model_rates.csv,
-#   B_up its buffer upload rate),measured_over_model,
+#   the start), else the warm MPI Get rate of perf/results/model_rates.csv;
+#   uploads as measured: on a host-memory device a brick's buffer is its
+#   RAM cache block (CL_MEM_USE_HOST_PTR, no copy), and the probe's copy
+#   rate, summed over the ranks as before, charged a level-6 frame 21 s
+#   that its ranks spent 1.0-1.5 s each on),measured_over_model,
 #   measured_over_disk_model,scatter_mb_s (B_sc: the disk's rate for
 #   brick-sized pieces at random places, hinted ahead the way readahead
 #   hints them: perf/scatter_read.py, OOC_DD_MB MiB from each shard, the 4
@@ -92,26 +95,30 @@ fi
 
 drop() { for f in "$store"/shard-*.bwd; do dd if="$f" iflag=nocache count=0 status=none; done; }
 
-# B_dd: the four shards read cold at once
-drop
-t1=$(date +%s.%N)
-for f in "$store"/shard-*.bwd; do
-  dd if="$f" of=/dev/null bs=16M count=$(( (DD_MB + 15) / 16 )) status=none &
-done
-wait
-t2=$(date +%s.%N)
-dd_bytes=0
-for f in "$store"/shard-*.bwd; do
-  sz=$(stat -c %s "$f")
-  want=$(( ( (DD_MB + 15) / 16 ) * 16 * 1048576 ))
-  [ "$sz" -lt "$want" ] && want=$sz
-  dd_bytes=$((dd_bytes + want))
-done
-DD=$(awk -v b="$dd_bytes" -v a="$t1" -v c="$t2" 'BEGIN {printf "%.1f", b / (c - a) / 1e6}')
-echo "outofcore: B_dd $DD MB/s ($dd_bytes bytes from 4 shards at once, cold)" >&2
-drop
-SC=$(/usr/bin/python3 perf/scatter_read.py "$DD_MB" "$store"/shard-*.bwd)
-echo "outofcore: B_sc $SC MB/s (512 KiB pieces at random places, hinted, 4 shards at once, cold)" >&2
+# The disk's rates, measured again before each level: this VM's disk gave
+# 1147 to 2647 MB/s to the same dd minutes apart (perf/RESULTS.md).
+# B_dd: the four shards read cold at once; B_sc: scattered, hinted.
+disk_rates() {
+  drop
+  t1=$(date +%s.%N)
+  for f in "$store"/shard-*.bwd; do
+    dd if="$f" of=/dev/null bs=16M count=$(( (DD_MB + 15) / 16 )) status=none &
+  done
+  wait
+  t2=$(date +%s.%N)
+  dd_bytes=0
+  for f in "$store"/shard-*.bwd; do
+    sz=$(stat -c %s "$f")
+    want=$(( ( (DD_MB + 15) / 16 ) * 16 * 1048576 ))
+    [ "$sz" -lt "$want" ] && want=$sz
+    dd_bytes=$((dd_bytes + want))
+  done
+  DD=$(awk -v b="$dd_bytes" -v a="$t1" -v c="$t2" 'BEGIN {printf "%.1f", b / (c - a) / 1e6}')
+  echo "outofcore: B_dd $DD MB/s ($dd_bytes bytes from 4 shards at once, cold)" >&2
+  drop
+  SC=$(/usr/bin/python3 perf/scatter_read.py "$DD_MB" "$store"/shard-*.bwd)
+  echo "outofcore: B_sc $SC MB/s (512 KiB pieces at random places, hinted, 4 shards at once, cold)" >&2
+}
 
 # rates of the cost model (perf/model.sh's probes), MB/s
 rate() {  # QUANTITY BRICK DEFAULT
@@ -122,7 +129,6 @@ rate() {  # QUANTITY BRICK DEFAULT
   echo "${r:-$3}"
 }
 GET=$(rate get_warm_shm $BRICK 2048)
-UP=$(rate upload_buffer $BRICK 1600)
 # the page cache the run can have: the memory available now
 AVAIL=$(awk '/^MemAvailable:/ {printf "%.0f", $2 * 1024}' /proc/meminfo)
 
@@ -132,6 +138,7 @@ WALL=2x2
 echo "level,mode,frame,frame_s,kernel_s,bricks_drawn,device_hit_bytes,ram_hit_bytes,fetched_bytes,remote_bytes,disk_bytes,prefetch_bytes,prefetch_used_bytes,readahead_bytes,dev_hit_rate,ram_hit_rate,disk_mb_s,dd_mb_s,model_disk_s,model_s,measured_over_model,measured_over_disk_model,scatter_mb_s,measured_over_scatter_model,frames_note,machine" > "$out"
 
 for L in $LEVELS; do
+  disk_rates
   for mode in on off; do
     n=$FRAMES
     [ "$L" = 6 ] && n=$FRAMES6
@@ -149,12 +156,12 @@ for L in $LEVELS; do
     echo "outofcore: level $L, $mode: $n frames in $(( $(date +%s) - t1 )) s" >&2
     rm -rf "$WORK/o_img"
     sh tools/csvcol.sh "$st" frame frame_s kernel_s bricks_drawn device_hit_bytes ram_hit_bytes \
-      disk_bytes remote_bytes prefetch_bytes prefetch_used_bytes readahead_bytes dev_misses |
-    awk -F, -v L="$L" -v mode="$mode" -v dd="$DD" -v sc="$SC" -v get="$GET" -v up="$UP" -v avail="$AVAIL" \
+      disk_bytes remote_bytes prefetch_bytes prefetch_used_bytes readahead_bytes upload_s |
+    awk -F, -v L="$L" -v mode="$mode" -v dd="$DD" -v sc="$SC" -v get="$GET" -v avail="$AVAIL" \
         -v note="$note" -v mach="$M" -v np="$NP" '
       { f = $1; if ($2 > fs[f]) fs[f] = $2; if ($3 > ks[f]) ks[f] = $3; bd[f] += $4; dh[f] += $5
         rh[f] += $6; db[f] += $7; rb[f] += $8; pb[f] += $9; pu[f] += $10; ra[f] += $11
-        dm[f] += $12; if (f > maxf) maxf = f }
+        if ($12 > us[f]) us[f] = $12; if (f > maxf) maxf = f }
       END {
         for (f = 0; f <= maxf; f++) {
           fetched = db[f] + rb[f] - pb[f]; all = dh[f] + rh[f] + fetched
@@ -163,9 +170,7 @@ for L in $LEVELS; do
           # the bricks of a frame (frame 0 reads them all, cold) beyond the page cache: the disk
           src = (db[0] + rb[0] > avail) ? dd : get
           mdisk = io / (dd * 1e6)
-          # uploads: the device misses, at the mean brick size of the fetched bytes
-          per = bd[f] > 0 ? (dh[f] + rh[f] + fetched) / bd[f] : 0
-          model = io / (src * 1e6) + dm[f] * per / (up * 1e6) + ks[f]
+          model = io / (src * 1e6) + us[f] + ks[f]
           rate = fs[f] > 0 ? io / fs[f] / 1e6 : 0
           om = model > 0 ? fs[f] / model : 0
           od = mdisk > 0 ? fs[f] / mdisk : 0
@@ -179,16 +184,16 @@ for L in $LEVELS; do
 done
 
 # summary: steady frames (1 on), medians
-echo "outofcore: $out (B_dd $DD MB/s, B_sc $SC MB/s, warm Get $GET MB/s, upload $UP MB/s)"
+echo "outofcore: $out (warm Get $GET MB/s; B_dd and B_sc per level in the CSV)"
 for L in $LEVELS; do
   for mode in on off; do
     # (our own CSV, not a stats file: its path unquoted, which
     # tests/stats_cols.sh does not take for a stats read)
-    sh tools/csvcol.sh ${out} level mode frame frame_s dev_hit_rate ram_hit_rate measured_over_model measured_over_disk_model fetched_bytes measured_over_scatter_model |
-      awk -F, -v L="$L" -v m="$mode" '$1 == L && $2 == m && $3 >= 1 {n++; t[n] = $4; d += $5; r += $6; x[n] = $7; y[n] = $8; b += $9; z[n] = $10}
+    sh tools/csvcol.sh ${out} level mode frame frame_s dev_hit_rate ram_hit_rate measured_over_model measured_over_disk_model fetched_bytes measured_over_scatter_model dd_mb_s scatter_mb_s |
+      awk -F, -v L="$L" -v m="$mode" '$1 == L && $2 == m && $3 >= 1 {n++; t[n] = $4; d += $5; r += $6; x[n] = $7; y[n] = $8; b += $9; z[n] = $10; dd = $11; sc = $12}
         function med(a, n,   i, j, v) { for (i = 2; i <= n; i++) { v = a[i]; for (j = i - 1; j >= 1 && a[j] > v; j--) a[j + 1] = a[j]; a[j + 1] = v } return n % 2 ? a[(n + 1) / 2] : (a[n / 2] + a[n / 2 + 1]) / 2 }
-        END { if (!n) exit; mt = med(t, n); printf "level %s prefetch/readahead %s: steady frame median %.3f s (%d frames), device hits %.2f, RAM hits %.2f, fetched %.2f GB/frame, measured/model %.2f, measured/disk-bound %.2f, measured/scatter-bound %.2f%s\n",
-          L, m, mt, n, d / n, r / n, b / n / 1e9, med(x, n), med(y, n), med(z, n),
+        END { if (!n) exit; mt = med(t, n); printf "level %s prefetch/readahead %s: steady frame median %.3f s (%d frames), device hits %.2f, RAM hits %.2f, fetched %.2f GB/frame, measured/model %.2f, measured/disk-bound %.2f (B_dd %s MB/s), measured/scatter-bound %.2f (B_sc %s MB/s)%s\n",
+          L, m, mt, n, d / n, r / n, b / n / 1e9, med(x, n), med(y, n), dd, med(z, n), sc,
           L == 5 ? sprintf("; 2.44 s / this = %.2fx (goal >= 3)", 2.44 / mt) : "" }'
   done
 done

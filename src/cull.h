@@ -6,10 +6,17 @@
  * nest).  At the level drawn, bricks that are fully transparent under the
  * transfer function (their exact [vmin, vmax] meets no table entry with
  * opacity > 0) are dropped too.  The survivors are sorted front to back by
- * the Manhattan distance of their grid index from the eye's: along any ray
- * from the eye the grid index moves monotonically away from the eye's on
- * every axis, so that distance strictly grows from brick to brick on the ray
- * -- a valid visibility order for a regular grid.
+ * (|dz|, |dy|, |dx|), their grid index's distance from the eye's on each
+ * axis, compared z first, then id: along any ray from the eye the grid
+ * index moves monotonically away from the eye's on every axis, so a brick
+ * behind another on a ray is at least as far on every axis and farther on
+ * one, and sorts after it -- a valid visibility order for a regular grid,
+ * so a pixel composites the same bricks in the same order as under any
+ * other (the Manhattan distance used before gave byte-identical pictures).
+ * This one draws a z-slab of bricks, row by row, before the next: a shard
+ * holds each row's bricks next to each other (brick id order, x fastest),
+ * so an owner reading ahead for a disk-bound frame reads long runs instead
+ * of scattered bricks (perf/RESULTS.md, out of core).
  */
 #ifndef CULL_H
 #define CULL_H

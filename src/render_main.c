@@ -469,6 +469,8 @@ struct job {
     uint64_t ra_seen;        /* readahead_bytes at the last stats row */
     struct view pred_view;   /* the view predict() predicted, when have_pred */
     int have_pred;
+    FILE *pf_log;            /* BRICKWALL_PREFETCH_LOG (setup_render) */
+    int pf_epoch;            /* passes a command stopped so far */
     float *ra_pos;
     int have_prev_cam;
     struct lod_tiles lt;
@@ -561,6 +563,12 @@ static int open_job(struct job *j)
     return 0;
 }
 
+static void log_prefetch(void *ctx, int64_t id)
+{
+    struct job *j = ctx;
+    fprintf(j->pf_log, "P %d %lld\n", j->pf_epoch, (long long)id);
+}
+
 static int setup_render(struct job *j)
 {
     const struct args *a = &j->a;
@@ -576,6 +584,20 @@ static int setup_render(struct job *j)
         return -1;
     /* prefetch: one predicted brick between brick launches */
     fetcher_set_prefetch_per_poll(j->fetch, a->prefetch ? 1 : 0);
+    /* BRICKWALL_PREFETCH_LOG=PATH, a trace for tests/prefetch_cancel.sh:
+     * each rank writes PATH.RANK, a line per prediction ("R EPOCH N IDS"),
+     * per brick prefetched ("P EPOCH ID") and per pass a command stopped
+     * ("C EPOCH LEFT": the epoch that starts, the prediction's bricks not
+     * yet read when it was dropped) */
+    const char *pl = getenv("BRICKWALL_PREFETCH_LOG");
+    if (pl && *pl) {
+        char p[4096];
+        snprintf(p, sizeof p, "%s.%d", pl, j->rank);
+        if (!(j->pf_log = fopen(p, "w")))
+            return bw_error(BW_EIO, "BRICKWALL_PREFETCH_LOG: %s: cannot create: %s", p,
+                            strerror(errno));
+        fetcher_set_prefetch_hook(j->fetch, log_prefetch, j);
+    }
     fetcher_set_readahead(j->fetch, a->readahead);
     struct brick_source src;
     fetcher_source(j->fetch, &src);
@@ -748,6 +770,12 @@ static int predict(struct job *j, const struct view *next, double lod_error)
     }
     j->pred_view = *next;
     j->have_pred = 1;
+    if (j->pf_log) {
+        fprintf(j->pf_log, "R %d %lld", j->pf_epoch, (long long)j->pred.n);
+        for (int64_t i = 0; i < j->pred.n; i++)
+            fprintf(j->pf_log, " %lld", (long long)j->pred.ids[i]);
+        fputc('\n', j->pf_log);
+    }
     return fetcher_predict(j->fetch, j->pred.ids, j->pred.n);
 }
 
@@ -1389,6 +1417,8 @@ static int stop_hook(void *ctx)
 {
     struct job *j = ctx;
     int stop = command_waiting(j);
+    if (stop && j->pf_log)
+        fprintf(j->pf_log, "C %d %lld\n", ++j->pf_epoch, (long long)fetcher_predict_left(j->fetch));
     if (stop)
         fetcher_predict_cancel(j->fetch);
     return stop;
@@ -1981,6 +2011,8 @@ static void close_job(struct job *j)
     free(j->disp_tiles);
     display_close(j->disp);
     fetcher_destroy(j->fetch);
+    if (j->pf_log)
+        fclose(j->pf_log);
     dist_mem_destroy(j->mem);
     path_free(j->path);
     path_record_discard(j->rec);

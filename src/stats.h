@@ -87,7 +87,8 @@
     X(RAM_HIT_BYTES, ram_hit_bytes, I64, SUM, STATS_FMT_I64,                                \
       "store bytes of the bricks found in the RAM cache (ram_hits)")                       \
     X(READAHEAD_BYTES, readahead_bytes, I64, SUM, STATS_FMT_I64,                            \
-      "bytes of this rank's shards hinted to the kernel for reading ahead (--readahead)")
+      "bytes of this rank's shards the readahead thread hinted to the kernel "              \
+      "since the last row (--readahead)")
 
 enum stats_type { STATS_I64, STATS_F64 };
 enum stats_sum { STATS_NONE, STATS_SUM, STATS_MAX };

@@ -660,8 +660,8 @@ static int build_cut(struct job *j, const struct view *v, double lod_error)
 
 /* Adds to the readahead plan the bricks of this rank's shards that the
  * tiles of every rank draw in view v (cut c's pass, or the fixed level with
- * c NULL), each at base + its position in its tile's walk; *own += the
- * bricks this rank's own tiles draw. */
+ * c NULL), each at base + its position in its tile's walk; *own (unless
+ * NULL) += the bricks this rank's own tiles draw. */
 static int plan_view(struct job *j, const struct view *v, const struct lod_cut *c, int pass,
                      float base, int64_t *n, int64_t *own)
 {
@@ -674,7 +674,7 @@ static int plan_view(struct job *j, const struct view *v, const struct lod_cut *
                                        &j->tile_next)) < 0)
             return rc;
         int64_t m = j->tile_next.n;
-        if (dist_tile_owner(t, j->size) == j->rank)
+        if (own && dist_tile_owner(t, j->size) == j->rank)
             *own += m;
         if (*n + m > j->ra_cap) {
             int64_t cap = 2 * (*n + m);
@@ -704,14 +704,14 @@ static int plan_view(struct job *j, const struct view *v, const struct lod_cut *
  * read-around off, a Get of a page nobody hinted reads 4 KiB at a time). */
 static int plan_readahead(struct job *j, const struct view *v, const struct lod_cut *c, int pass)
 {
-    int64_t n = 0, own = 0, own_next = 0;
+    int64_t n = 0, own = 0;
     int rc;
     if (!j->a.readahead)
         return 0;
     if ((rc = plan_view(j, v, c, pass, 0.0f, &n, &own)) < 0 ||
         (j->have_pred && (rc = plan_view(j, &j->pred_view, j->lod ? &j->cut_next : NULL,
                                          j->lod ? j->cut_next.deepest : 0, 1.0f, &n,
-                                         &own_next)) < 0))
+                                         NULL)) < 0))
         return rc;
     return fetcher_readahead(j->fetch, j->ra_ids, j->ra_pos, n, own);
 }
@@ -742,7 +742,6 @@ static int predict(struct job *j, const struct view *next, double lod_error)
     const struct wall *w = &j->sc.wall;
     const struct lod_cut *c = NULL;
     int rc, pass = 0;
-    j->have_pred = 0;
     if (!j->a.prefetch)
         return 0;
     if (j->lod) {

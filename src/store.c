@@ -705,6 +705,17 @@ int store_set_shard_path(struct store *s, int shard, const char *path)
     return 0;
 }
 
+/* Hinted mode (store_set_hinted) or the kernel's defaults on shard k's file
+ * and mapping, where they are open. */
+static void hint_shard(struct store *s, int k)
+{
+    if (s->shard_fd[k] >= 0)
+        (void)posix_fadvise(s->shard_fd[k], 0, 0, s->hinted ? POSIX_FADV_RANDOM : POSIX_FADV_NORMAL);
+    if (s->shard_map[k])
+        (void)madvise((void *)s->shard_map[k], s->shard_len[k],
+                      s->hinted ? MADV_RANDOM : MADV_NORMAL);
+}
+
 int store_open_shard(struct store *s, int shard)
 {
     if (shard < 0 || shard >= s->nshards)
@@ -727,24 +738,18 @@ int store_open_shard(struct store *s, int shard)
         close(fd);
         return rc;
     }
-    if (s->hinted)
-        (void)posix_fadvise(fd, 0, 0, POSIX_FADV_RANDOM);
     s->shard_fd[shard] = fd;
     s->shard_len[shard] = (size_t)st.st_size;
+    if (s->hinted)
+        hint_shard(s, shard);
     return 0;
 }
 
 void store_set_hinted(struct store *s, int on)
 {
     s->hinted = on != 0;
-    for (int k = 0; k < s->nshards; k++) {
-        if (s->shard_fd[k] >= 0)
-            (void)posix_fadvise(s->shard_fd[k], 0, 0,
-                                s->hinted ? POSIX_FADV_RANDOM : POSIX_FADV_NORMAL);
-        if (s->shard_map[k])
-            (void)madvise((void *)s->shard_map[k], s->shard_len[k],
-                          s->hinted ? MADV_RANDOM : MADV_NORMAL);
-    }
+    for (int k = 0; k < s->nshards; k++)
+        hint_shard(s, k);
 }
 
 int store_map_shard(struct store *s, int shard, const void **base, size_t *len)
@@ -759,7 +764,7 @@ int store_map_shard(struct store *s, int shard, const void **base, size_t *len)
                             s->shard_len[shard], strerror(errno));
         s->shard_map[shard] = m;
         if (s->hinted)
-            (void)madvise(m, s->shard_len[shard], MADV_RANDOM);
+            hint_shard(s, shard);
     }
     *base = s->shard_map[shard];
     *len = s->shard_len[shard];

@@ -1,7 +1,18 @@
 /* crc32c.c - CRC32C: SSE4.2 crc32 instructions when the CPU has them, else a
- * slice-by-8 table. */
+ * slice-by-8 table.
+ *
+ * One crc32 instruction takes 3 cycles to give its result to the next, so
+ * a single chain of them runs at a third of the rate the CPU can issue
+ * them.  Long buffers are therefore done in blocks of three lanes of LANE
+ * bytes, one chain each, joined by linearity: with the CRC register r
+ * after data D, r(A B) = Z_|B|(r(A)) ^ r0(B), where r0 starts from 0 and
+ * Z_k is the (linear) effect of k zero bytes on the register, applied here
+ * through 4 tables of 256 entries (one for each byte of the register).
+ * Every rank checks every brick it fetches, so in a disk-bound frame this
+ * is a tenth of the CPU (perf/RESULTS.md, out of core). */
 #include "crc32c.h"
 
+#include <pthread.h>
 #include <string.h>
 
 #define POLY 0x82f63b78u
@@ -44,9 +55,66 @@ static uint32_t crc_sw(uint32_t c, const unsigned char *p, size_t n)
 }
 
 #if defined(__x86_64__)
+#define LANE 8192
+
+/* zeros[0]: Z_LANE, zeros[1]: Z_2LANE, each as 4 byte tables */
+static uint32_t zeros[2][4][256];
+static pthread_once_t zeros_once = PTHREAD_ONCE_INIT;
+
+/* The register after k zero bytes from register r (k a multiple of 8). */
+__attribute__((target("sse4.2")))
+static uint32_t after_zeros(uint32_t r, size_t k)
+{
+    uint64_t c = r;
+    for (size_t i = 0; i < k; i += 8)
+        c = __builtin_ia32_crc32di(c, 0);
+    return (uint32_t)c;
+}
+
+static void make_zeros(void)
+{
+    for (int z = 0; z < 2; z++) {
+        uint32_t basis[32];
+        for (int b = 0; b < 32; b++)
+            basis[b] = after_zeros(1u << b, (size_t)(z + 1) * LANE);
+        for (int k = 0; k < 4; k++)
+            for (uint32_t v = 0; v < 256; v++) {
+                uint32_t x = 0;
+                for (int j = 0; j < 8; j++)
+                    if (v >> j & 1)
+                        x ^= basis[8 * k + j];
+                zeros[z][k][v] = x;
+            }
+    }
+}
+
+/* Z_LANE (z = 0) or Z_2LANE (z = 1) of register r */
+static uint32_t shift(int z, uint32_t r)
+{
+    return zeros[z][0][r & 0xff] ^ zeros[z][1][(r >> 8) & 0xff] ^ zeros[z][2][(r >> 16) & 0xff] ^
+           zeros[z][3][r >> 24];
+}
+
 __attribute__((target("sse4.2")))
 static uint32_t crc_hw(uint32_t c, const unsigned char *p, size_t n)
 {
+    if (n >= 3 * LANE)
+        pthread_once(&zeros_once, make_zeros);
+    while (n >= 3 * LANE) {
+        uint64_t a = c, b = 0, d = 0;
+        for (size_t i = 0; i < LANE; i += 8) {
+            uint64_t wa, wb, wd;
+            memcpy(&wa, p + i, 8);
+            memcpy(&wb, p + LANE + i, 8);
+            memcpy(&wd, p + 2 * LANE + i, 8);
+            a = __builtin_ia32_crc32di(a, wa);
+            b = __builtin_ia32_crc32di(b, wb);
+            d = __builtin_ia32_crc32di(d, wd);
+        }
+        c = shift(1, (uint32_t)a) ^ shift(0, (uint32_t)b) ^ (uint32_t)d;
+        p += 3 * LANE;
+        n -= 3 * LANE;
+    }
     uint64_t c64 = c;
     while (n >= 8) {
         uint64_t w;
@@ -61,6 +129,11 @@ static uint32_t crc_hw(uint32_t c, const unsigned char *p, size_t n)
     return c;
 }
 #endif
+
+uint32_t crc32c_portable(uint32_t crc, const void *data, size_t n)
+{
+    return ~crc_sw(~crc, data, n);
+}
 
 uint32_t crc32c(uint32_t crc, const void *data, size_t n)
 {

@@ -837,12 +837,46 @@ static void test_crc32c_known_value(void **state)
         buf[i] = (unsigned char)(i * 7 + 3);
     uint32_t one = crc32c(0, buf, 1000), inc = crc32c(crc32c(0, buf, 333), buf + 333, 667);
     assert_int_equal(one, inc);
+    /* RFC 3720's vectors, by both paths */
+    unsigned char z[32] = {0}, f[32];
+    memset(f, 0xff, sizeof f);
+    assert_int_equal(crc32c(0, z, 32), 0x8A9136AAu);
+    assert_int_equal(crc32c_portable(0, z, 32), 0x8A9136AAu);
+    assert_int_equal(crc32c(0, f, 32), 0x62A8AB43u);
+    assert_int_equal(crc32c_portable(0, f, 32), 0x62A8AB43u);
+}
+
+/* The three-lane path (buffers of 24 KiB and more) gives what the table
+ * gives, at every length around its block edges, from odd addresses, and
+ * continued from any split. */
+static void test_crc32c_long_buffers(void **state)
+{
+    (void)state;
+    enum { N = 5 * 24576 + 4096 };
+    unsigned char *buf = malloc(N + 8);
+    assert_non_null(buf);
+    uint32_t x = 12345;
+    for (int i = 0; i < N + 8; i++) {
+        x = x * 1103515245u + 12345u;
+        buf[i] = (unsigned char)(x >> 16);
+    }
+    const size_t lens[] = {24575, 24576, 24577, 24583, 49151, 49152, 49160, 73728 + 3,
+                           5 * 24576, N};
+    for (size_t l = 0; l < sizeof lens / sizeof *lens; l++)
+        for (int off = 0; off < 8; off += 3) {
+            uint32_t want = crc32c_portable(0, buf + off, lens[l]);
+            assert_int_equal(crc32c(0, buf + off, lens[l]), want);
+            size_t cut = lens[l] / 3 + 5;   /* continued: a lane block on each side or not */
+            assert_int_equal(crc32c(crc32c(0, buf + off, cut), buf + off + cut, lens[l] - cut), want);
+        }
+    free(buf);
 }
 
 int main(void)
 {
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(test_crc32c_known_value),
+        cmocka_unit_test(test_crc32c_long_buffers),
         cmocka_unit_test(test_flat_volume_layout),
         cmocka_unit_test(test_owner_boxes_tile_the_volume),
         cmocka_unit_test(test_round_trip_table),

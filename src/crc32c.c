@@ -3,13 +3,14 @@
  *
  * One crc32 instruction takes 3 cycles to give its result to the next, so
  * a single chain of them runs at a third of the rate the CPU can issue
- * them.  Long buffers are therefore done in blocks of three lanes of LANE
- * bytes, one chain each, joined by linearity: with the CRC register r
- * after data D, r(A B) = Z_|B|(r(A)) ^ r0(B), where r0 starts from 0 and
- * Z_k is the (linear) effect of k zero bytes on the register, applied here
- * through 4 tables of 256 entries (one for each byte of the register).
- * Every rank checks every brick it fetches, so in a disk-bound frame this
- * is a tenth of the CPU (perf/RESULTS.md, out of core). */
+ * them.  Buffers of 3 LANE bytes and more are therefore done in blocks of
+ * three lanes, one chain each, joined by linearity: if r(X) is the
+ * register after data X from the running register and r0(X) the same from
+ * 0, then r(A B) = Z_|B|(r(A)) ^ r0(B), where Z_k, the effect of k zero
+ * bytes on the register, is linear and applied here through 4 tables of
+ * 256 entries (one for each byte of the register).  Every rank checks
+ * every brick it fetches: one chain was 9% of both cores in a disk-bound
+ * frame (perf/RESULTS.md, out of core). */
 #include "crc32c.h"
 
 #include <pthread.h>

@@ -596,6 +596,7 @@ static int setup_render(struct job *j)
         if (!(j->pf_log = fopen(p, "w")))
             return bw_error(BW_EIO, "BRICKWALL_PREFETCH_LOG: %s: cannot create: %s", p,
                             strerror(errno));
+        setvbuf(j->pf_log, NULL, _IOLBF, 0);   /* the test reads it as it grows */
         fetcher_set_prefetch_hook(j->fetch, log_prefetch, j);
     }
     fetcher_set_readahead(j->fetch, a->readahead);

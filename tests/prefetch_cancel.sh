@@ -5,7 +5,9 @@
 # ranks predict the next view and prefetch it between brick launches -- and,
 # while that picture still refines, a sampling change (the camera stays, so
 # nothing new is predicted: the old prediction must not be read on), then a
-# zoom and another sampling change.  The renderer's trace
+# zoom and another sampling change.  The first sampling change is sent as
+# soon as the trace shows the prefetch under way (not after a fixed sleep,
+# which a faster machine outran).  The renderer's trace
 # (BRICKWALL_PREFETCH_LOG, one file a rank) must show:
 #   - bricks were prefetched, and every one belongs to the prediction in
 #     force (the last "R" line, made in the same epoch: after the last
@@ -26,12 +28,31 @@ bad() { fail=$((fail + 1)); echo "FAIL $1"; }
 . tests/lib/device.sh
 need_device prefetch_cancel "$T/s"
 R="$BUILD/brickwall-render --store $T/s --wall 2x2 --tf rainbow --no-empty-skip --progressive --lod-error 0"
+# r_lines: the predictions rank 0's trace holds so far.
+r_lines() { [ -f "$log.0" ] && awk '$1 == "R"' "$log.0" | wc -l || echo 0; }
+# prefetching R0: waits (10 s at most) until rank 0's trace shows a
+# prediction after the first R0 with bricks in it and a brick prefetched
+# under it -- the passes that prefetch are drawing -- so that the next
+# command lands while that prediction still has bricks unread, however
+# fast this machine draws.
+prefetching() {
+  i=0
+  while [ $i -lt 1000 ]; do
+    [ -f "$log.0" ] && awk -v r0="$1" '
+      $1 == "R" { k++; if (k > r0) { e = $2; n = $3 } }
+      $1 == "P" && n > 0 && $2 == e { seen = 1 }
+      END { exit !seen }' "$log.0" && return 0
+    sleep 0.01
+    i=$((i + 1))
+  done
+}
 commands() {
   sleep 1
   echo '{"orbit": {"azimuth": 10}}'
   sleep 1
+  r0=$(r_lines)
   echo '{"orbit": {"azimuth": 10}}'
-  sleep 0.3
+  prefetching "$r0"
   echo '{"sampling": 1.5}'
   sleep 1
   echo '{"orbit": {"azimuth": 10}}'

@@ -116,6 +116,25 @@ static void *hint_thread(void *arg)
     return NULL;
 }
 
+static void plan_free(struct ra_plan *p)
+{
+    free(p->e);
+    free(p->cum);
+}
+
+/* Frees ra, its thread joined or never started. */
+static void release(struct readahead *ra)
+{
+    pthread_mutex_destroy(&ra->mu);
+    pthread_cond_destroy(&ra->wake);
+    pthread_cond_destroy(&ra->idle);
+    plan_free(&ra->plan);
+    plan_free(&ra->stage);
+    free(ra->batch);
+    free(ra->mark);
+    free(ra);
+}
+
 struct readahead *readahead_create(struct store *s, int64_t window, int64_t batch)
 {
     struct readahead *ra = calloc(1, sizeof *ra);
@@ -131,21 +150,11 @@ struct readahead *readahead_create(struct store *s, int64_t window, int64_t batc
     pthread_cond_init(&ra->wake, NULL);
     pthread_cond_init(&ra->idle, NULL);
     if (pthread_create(&ra->thread, NULL, hint_thread, ra) != 0) {
-        pthread_mutex_destroy(&ra->mu);
-        pthread_cond_destroy(&ra->wake);
-        pthread_cond_destroy(&ra->idle);
-        free(ra->mark);
-        free(ra);
+        release(ra);
         bw_error(BW_ENOMEM, "readahead: cannot start the hint thread");
         return NULL;
     }
     return ra;
-}
-
-static void plan_free(struct ra_plan *p)
-{
-    free(p->e);
-    free(p->cum);
 }
 
 void readahead_destroy(struct readahead *ra)
@@ -157,14 +166,7 @@ void readahead_destroy(struct readahead *ra)
     pthread_cond_signal(&ra->wake);
     pthread_mutex_unlock(&ra->mu);
     pthread_join(ra->thread, NULL);
-    pthread_mutex_destroy(&ra->mu);
-    pthread_cond_destroy(&ra->wake);
-    pthread_cond_destroy(&ra->idle);
-    plan_free(&ra->plan);
-    plan_free(&ra->stage);
-    free(ra->batch);
-    free(ra->mark);
-    free(ra);
+    release(ra);
 }
 
 static int entry_cmp(const void *a, const void *b)

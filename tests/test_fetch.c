@@ -502,27 +502,36 @@ static void test_prefetch_spares_the_frames_bricks(void **state)
     store_close(s);
 }
 
+/* The store with its shards open, and a plan of its 64 finest bricks out
+ * of id order (37 i mod 64) at pos i/64; cum[i] = the bytes of plan
+ * entries [0, i). */
+static struct store *open_plan64(int64_t ids[64], float pos[64], int64_t cum[65])
+{
+    struct store *s = store_open(dir);
+    assert_non_null(s);
+    for (int k = 0; k < store_meta(s)->nshards; k++)
+        assert_int_equal(store_open_shard(s, k), 0);
+    const struct oct_layout *lay = store_layout(s);
+    const struct oct_level *lv = &lay->level[lay->nlevels - 1];
+    cum[0] = 0;
+    for (int i = 0; i < 64; i++) {
+        ids[i] = lv->first + (i * 37) % 64;
+        pos[i] = (float)i / 64.0f;
+        cum[i + 1] = cum[i] + (int64_t)store_brick(s, ids[i])->size;
+    }
+    return s;
+}
+
 /* Owner readahead: a plan over the local shards hints every planned brick
  * (the window is larger than this store), each shard's bricks in merged
  * runs; an empty plan is fine; off plans nothing. */
 static void test_readahead(void **state)
 {
     (void)state;
-    struct store *s = store_open(dir);
-    assert_non_null(s);
-    const struct store_meta *m = store_meta(s);
-    for (int k = 0; k < m->nshards; k++)
-        assert_int_equal(store_open_shard(s, k), 0);
-    const struct oct_layout *lay = store_layout(s);
-    const struct oct_level *lv = &lay->level[lay->nlevels - 1];
-    int64_t ids[64];
+    int64_t ids[64], cum[65];
     float pos[64];
-    uint64_t sum = 0;
-    for (int i = 0; i < 64; i++) {
-        ids[i] = lv->first + (i * 37) % 64;
-        pos[i] = (float)i / 64.0f;
-        sum += store_brick(s, ids[i])->size;
-    }
+    struct store *s = open_plan64(ids, pos, cum);
+    uint64_t sum = (uint64_t)cum[64];
     struct fetcher *f = fetcher_create(s, 16u << 20, NULL);
     assert_non_null(f);
     struct brick_source src;
@@ -569,18 +578,10 @@ static int64_t window_bytes(const int64_t *cum, int n, int t, int64_t window)
 static void test_readahead_window(void **state)
 {
     (void)state;
-    struct store *s = store_open(dir);
-    assert_non_null(s);
-    for (int k = 0; k < store_meta(s)->nshards; k++)
-        assert_int_equal(store_open_shard(s, k), 0);
-    const struct oct_layout *lay = store_layout(s);
-    const struct oct_level *lv = &lay->level[lay->nlevels - 1];
-    int64_t ids[128], cum[65] = {0};
+    int64_t ids[128], cum[65];
     float pos[128];
+    struct store *s = open_plan64(ids, pos, cum);
     for (int i = 0; i < 64; i++) {
-        ids[i] = lv->first + (i * 37) % 64;
-        pos[i] = (float)i / 64.0f;
-        cum[i + 1] = cum[i] + (int64_t)store_brick(s, ids[i])->size;
         ids[64 + i] = ids[i];          /* again, later: hinted at pos[i] only */
         pos[64 + i] = 0.5f + pos[i] / 2;
     }

@@ -17,7 +17,9 @@
 # DONTNEED on that file only; the machine's other page cache is left
 # alone).  The disk's speed: the 4 shards read at once (one dd each, as the
 # 4 owners do), OOC_DD_MB MiB from each, cold, bs=16M: B_dd, MB/s of the
-# four together, measured again before each level (the disk is noisy).
+# four together.  The disk is noisy (928 to 1893 MB/s within 12 minutes),
+# so each level samples it three times, before its runs, between them and
+# after them, and its rows use the median (B_sc likewise).
 #
 # CSV (perf/results/outofcore.csv; QUICK: $QUICK_DIR/outofcore.csv), one
 # row per level, mode and frame, the stats summed over ranks (frame_s and
@@ -28,7 +30,8 @@
 #   disk_bytes,prefetch_bytes,prefetch_used_bytes,readahead_bytes,
 #   dev_hit_rate,ram_hit_rate (of the frame's bytes: device hits / all;
 #   RAM hits / what missed the device),disk_mb_s (fetched bytes, prefetch
-#   included, per second of frame),dd_mb_s (B_dd),model_disk_s (the
+#   included, per second of frame),dd_mb_s (B_dd, the median of the
+#   level's three samples),model_disk_s (the
 #   disk-bound model: the frame's disk + remote bytes / B_dd, every byte
 #   from the disk),model_s (the cost model of perf/model.sh, extended
 #   form, fed with this frame's bytes: disk + remote bytes / B_src +
@@ -43,10 +46,11 @@
 #   brick-sized pieces at random places, hinted ahead the way readahead
 #   hints them: perf/scatter_read.py, OOC_DD_MB MiB from each shard, the 4
 #   at once, cold),measured_over_scatter_model (frame_s over the frame's
-#   disk + remote bytes / B_sc),frames_note,machine
+#   disk + remote bytes / B_sc),frames_note,machine,dd_min_mb_s,
+#   dd_max_mb_s (the lowest and highest of B_dd's three samples)
 # A summary per level and mode goes to stdout: steady frames (frame 1 on)
 # median, against the issue's 2.44 s at level 5 and against the disk-bound
-# model at level 6.
+# model at level 6, with B_dd's range.
 #
 #   BUILD=build sh perf/outofcore.sh        the full run (about 20-30 min)
 #   OOC_STORE=DIR sh perf/outofcore.sh      renders an existing store of that
@@ -95,7 +99,7 @@ fi
 
 drop() { for f in "$store"/shard-*.bwd; do dd if="$f" iflag=nocache count=0 status=none; done; }
 
-# The disk's rates, measured again before each level: this VM's disk gave
+# The disk's rates, sampled three times a level: this VM's disk gave
 # 1147 to 2647 MB/s to the same dd minutes apart (perf/RESULTS.md).
 # B_dd: the four shards read cold at once; B_sc: scattered, hinted.
 disk_rates() {
@@ -120,6 +124,16 @@ disk_rates() {
   echo "outofcore: B_sc $SC MB/s (512 KiB pieces at random places, hinted, 4 shards at once, cold)" >&2
 }
 
+# one sample of both rates, added to the level's DDS and SCS
+sample_disk() {
+  disk_rates
+  DDS="$DDS $DD"
+  SCS="$SCS $SC"
+}
+
+# the median, lowest and highest of its arguments (numbers)
+stat3() { printf '%s\n' "$@" | sort -g | awk '{v[NR] = $1} END {print v[int((NR + 1) / 2)], v[1], v[NR]}'; }
+
 # rates of the cost model (perf/model.sh's probes), MB/s
 rate() {  # QUANTITY BRICK DEFAULT
   r=""
@@ -135,10 +149,11 @@ AVAIL=$(awk '/^MemAvailable:/ {printf "%.0f", $2 * 1024}' /proc/meminfo)
 printf '{"tiles": [2, 2], "tile_px": [512, 384], "mullion_px": [8, 8]}\n' > "$WORK/wall.json"
 WALL=2x2
 [ "$QUICK" = 1 ] && WALL=$WORK/wall.json
-echo "level,mode,frame,frame_s,kernel_s,bricks_drawn,device_hit_bytes,ram_hit_bytes,fetched_bytes,remote_bytes,disk_bytes,prefetch_bytes,prefetch_used_bytes,readahead_bytes,dev_hit_rate,ram_hit_rate,disk_mb_s,dd_mb_s,model_disk_s,model_s,measured_over_model,measured_over_disk_model,scatter_mb_s,measured_over_scatter_model,frames_note,machine" > "$out"
+echo "level,mode,frame,frame_s,kernel_s,bricks_drawn,device_hit_bytes,ram_hit_bytes,fetched_bytes,remote_bytes,disk_bytes,prefetch_bytes,prefetch_used_bytes,readahead_bytes,dev_hit_rate,ram_hit_rate,disk_mb_s,dd_mb_s,model_disk_s,model_s,measured_over_model,measured_over_disk_model,scatter_mb_s,measured_over_scatter_model,frames_note,machine,dd_min_mb_s,dd_max_mb_s" > "$out"
 
 for L in $LEVELS; do
-  disk_rates
+  DDS=""; SCS=""
+  sample_disk
   for mode in on off; do
     n=$FRAMES
     [ "$L" = 6 ] && n=$FRAMES6
@@ -155,10 +170,21 @@ for L in $LEVELS; do
       { tail -5 "$WORK/o_log" >&2; exit 1; }
     echo "outofcore: level $L, $mode: $n frames in $(( $(date +%s) - t1 )) s" >&2
     rm -rf "$WORK/o_img"
+    sample_disk
+  done
+  set -- $(stat3 $DDS); DD=$1; DDLO=$2; DDHI=$3
+  set -- $(stat3 $SCS); SC=$1
+  echo "outofcore: level $L: B_dd median $DD MB/s (samples$DDS), B_sc median $SC MB/s" >&2
+  for mode in on off; do
+    n=$FRAMES
+    [ "$L" = 6 ] && n=$FRAMES6
+    [ "$mode" = off ] && [ "$OFF_FRAMES" -lt "$n" ] && n=$OFF_FRAMES
+    note="$n of 10 frames"
+    st=$WORK/o_$L$mode.csv
     sh tools/csvcol.sh "$st" frame frame_s kernel_s bricks_drawn device_hit_bytes ram_hit_bytes \
       disk_bytes remote_bytes prefetch_bytes prefetch_used_bytes readahead_bytes upload_s |
     awk -F, -v L="$L" -v mode="$mode" -v dd="$DD" -v sc="$SC" -v get="$GET" -v avail="$AVAIL" \
-        -v note="$note" -v mach="$M" -v np="$NP" '
+        -v note="$note" -v mach="$M" -v np="$NP" -v ddlo="$DDLO" -v ddhi="$DDHI" '
       { f = $1; if ($2 > fs[f]) fs[f] = $2; if ($3 > ks[f]) ks[f] = $3; bd[f] += $4; dh[f] += $5
         rh[f] += $6; db[f] += $7; rb[f] += $8; pb[f] += $9; pu[f] += $10; ra[f] += $11
         if ($12 > us[f]) us[f] = $12; if (f > maxf) maxf = f }
@@ -175,9 +201,9 @@ for L in $LEVELS; do
           om = model > 0 ? fs[f] / model : 0
           od = mdisk > 0 ? fs[f] / mdisk : 0
           osc = io > 0 && sc > 0 ? fs[f] / (io / (sc * 1e6)) : 0
-          printf "%s,%s,%d,%.3f,%.3f,%d,%.0f,%.0f,%.0f,%.0f,%.0f,%.0f,%.0f,%.0f,%.3f,%.3f,%.1f,%s,%.3f,%.3f,%.3f,%.3f,%s,%.3f,%s,%s\n",
+          printf "%s,%s,%d,%.3f,%.3f,%d,%.0f,%.0f,%.0f,%.0f,%.0f,%.0f,%.0f,%.0f,%.3f,%.3f,%.1f,%s,%.3f,%.3f,%.3f,%.3f,%s,%.3f,%s,%s,%s,%s\n",
             L, mode, f, fs[f], ks[f], bd[f], dh[f], rh[f], fetched, rb[f], db[f], pb[f], pu[f], ra[f],
-            devr, ramr, rate, dd, mdisk, model, om, od, sc, osc, note, mach
+            devr, ramr, rate, dd, mdisk, model, om, od, sc, osc, note, mach, ddlo, ddhi
         }
       }' >> "$out"
   done
@@ -189,11 +215,11 @@ for L in $LEVELS; do
   for mode in on off; do
     # (our own CSV, not a stats file: its path unquoted, which
     # tests/stats_cols.sh does not take for a stats read)
-    sh tools/csvcol.sh ${out} level mode frame frame_s dev_hit_rate ram_hit_rate measured_over_model measured_over_disk_model fetched_bytes measured_over_scatter_model dd_mb_s scatter_mb_s |
-      awk -F, -v L="$L" -v m="$mode" '$1 == L && $2 == m && $3 >= 1 {n++; t[n] = $4; d += $5; r += $6; x[n] = $7; y[n] = $8; b += $9; z[n] = $10; dd = $11; sc = $12}
+    sh tools/csvcol.sh ${out} level mode frame frame_s dev_hit_rate ram_hit_rate measured_over_model measured_over_disk_model fetched_bytes measured_over_scatter_model dd_mb_s scatter_mb_s dd_min_mb_s dd_max_mb_s |
+      awk -F, -v L="$L" -v m="$mode" '$1 == L && $2 == m && $3 >= 1 {n++; t[n] = $4; d += $5; r += $6; x[n] = $7; y[n] = $8; b += $9; z[n] = $10; dd = $11; sc = $12; lo = $13; hi = $14}
         function med(a, n,   i, j, v) { for (i = 2; i <= n; i++) { v = a[i]; for (j = i - 1; j >= 1 && a[j] > v; j--) a[j + 1] = a[j]; a[j + 1] = v } return n % 2 ? a[(n + 1) / 2] : (a[n / 2] + a[n / 2 + 1]) / 2 }
-        END { if (!n) exit; mt = med(t, n); printf "level %s prefetch/readahead %s: steady frame median %.3f s (%d frames), device hits %.2f, RAM hits %.2f, fetched %.2f GB/frame, measured/model %.2f, measured/disk-bound %.2f (B_dd %s MB/s), measured/scatter-bound %.2f (B_sc %s MB/s)%s\n",
-          L, m, mt, n, d / n, r / n, b / n / 1e9, med(x, n), med(y, n), dd, med(z, n), sc,
+        END { if (!n) exit; mt = med(t, n); printf "level %s prefetch/readahead %s: steady frame median %.3f s (%d frames), device hits %.2f, RAM hits %.2f, fetched %.2f GB/frame, measured/model %.2f, measured/disk-bound %.2f (B_dd %s MB/s, samples %s-%s), measured/scatter-bound %.2f (B_sc %s MB/s)%s\n",
+          L, m, mt, n, d / n, r / n, b / n / 1e9, med(x, n), med(y, n), dd, lo, hi, med(z, n), sc,
           L == 5 ? sprintf("; 2.44 s / this = %.2fx (goal >= 3)", 2.44 / mt) : "" }'
   done
 done

@@ -7,9 +7,7 @@
 BUILD=${BUILD:-build}
 T=$(mktemp -d /tmp/bw_classify_cli_XXXXXX)
 trap 'rm -rf "$T"' EXIT
-pass=0; fail=0
-ok() { pass=$((pass + 1)); echo "PASS $1"; }
-bad() { fail=$((fail + 1)); echo "FAIL $1"; }
+. tests/lib/report.sh
 R=$BUILD/brickwall-render
 
 "$BUILD/brickwall-prep" --synthetic marschner-lobb:33 --brick 16 --shards 2 -o "$T/ml" --quiet >/dev/null || bad "prep"
@@ -21,12 +19,10 @@ printf '%s' "$help" | grep -q -- "--classify M" && printf '%s' "$help" | grep -q
   printf '%s' "$help" | grep -q -- "--jitter" && ok "--help lists --classify (pre:N) and --jitter" ||
   bad "--help lacks --classify or --jitter"
 
-expect_fail() {  # name substring args...
-  name=$1; sub=$2; shift 2
-  err=$($R --store "$T/ml" --out "$T/x" "$@" 2>&1 >/dev/null); rc=$?
-  n=$(printf '%s\n' "$err" | grep -c .)
-  if [ $rc -eq 1 ] && [ "$n" -eq 1 ] && printf '%s' "$err" | grep -q -- "$sub"; then ok "$name"
-  else bad "$name (rc=$rc, $n lines): $err"; fi
+expect_fail() {  # name substring args...: the renderer refuses args
+  ef_name=$1 ef_sub=$2
+  shift 2
+  expect_error "$ef_name" "$ef_sub" $R --store "$T/ml" --out "$T/x" "$@"
 }
 expect_fail "--classify iso refused" "bad value 'iso' (post, pre or pre:N)" --classify iso
 expect_fail "--classify pre:1 refused" "bad table size in 'pre:1'" --classify pre:1
@@ -68,5 +64,4 @@ awk -v a="$pp" -v b="$pr" 'BEGIN { exit !(b > 42.9 && a > 30.2 && b > a + 9.6) }
   ok "against brickwall-ref at sampling 1: pre $pr dB, post $pp dB" ||
   bad "against brickwall-ref: pre $pr dB, post $pp dB (want pre 5 dB closer)"
 
-echo "classify_cli: $pass passed, $fail failed"
-[ $fail -eq 0 ]
+report classify_cli

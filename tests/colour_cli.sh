@@ -16,19 +16,15 @@ REF=$BUILD/brickwall-ref
 CMP=$BUILD/brickwall-compare
 MKTIFF="${PYTHON:-/usr/bin/python3} tests/lib/mktiff.py"
 
-npass=0
-nfail=0
+. tests/lib/report.sh
 T=$(mktemp -d /tmp/colour_cli.XXXXXX) || { echo "FAIL setup: mktemp"; exit 1; }
 trap 'rm -rf "$T"' EXIT
 trap 'exit 130' INT TERM
 
-pass() { echo "PASS $1"; npass=$((npass + 1)); }
-fail() { echo "FAIL $1: $2"; nfail=$((nfail + 1)); }
-
 for p in "$PREP" "$R" "$REF" "$CMP"; do
   if [ ! -x "$p" ]; then
-    fail setup "$p not built (run make all)"
-    echo "colour_cli: $npass passed, $nfail failed"
+    bad setup "$p not built (run make all)"
+    report colour_cli
     exit 1
   fi
 done
@@ -42,13 +38,13 @@ one_line() {
   ol_rc=$?
   ol_n=$(wc -l < "$T/err" | tr -d ' ')
   if [ "$ol_rc" -eq 0 ]; then
-    fail "$ol_name" "exit 0 (expected a failure)"
+    bad "$ol_name" "exit 0 (expected a failure)"
   elif [ "$ol_n" != 1 ]; then
-    fail "$ol_name" "$ol_n lines on stderr: $(tr '\n' '|' < "$T/err")"
+    bad "$ol_name" "$ol_n lines on stderr: $(tr '\n' '|' < "$T/err")"
   elif ! grep -qF -- "$ol_want" "$T/err"; then
-    fail "$ol_name" "message lacks '$ol_want': $(cat "$T/err")"
+    bad "$ol_name" "message lacks '$ol_want': $(cat "$T/err")"
   else
-    pass "$ol_name"
+    ok "$ol_name"
   fi
 }
 
@@ -56,8 +52,8 @@ one_line() {
 # the comparison sees the interpolation and classification of each channel.
 $MKTIFF stack "$T/rgb/" 30 26 22 rgb8 11 deflate little 6 "$T/rgb.raw"
 if ! "$PREP" "$T/rgb" --brick 12 --shards 2 -o "$T/rgb.store" --quiet > /dev/null 2> "$T/err"; then
-  fail prep "$(cat "$T/err")"
-  echo "colour_cli: $npass passed, $nfail failed"
+  bad prep "$(cat "$T/err")"
+  report colour_cli
   exit 1
 fi
 W="$T/wall.json"; echo '{"tiles": [2, 1], "tile_px": [48, 40], "mullion_px": [4, 0]}' > "$W"
@@ -70,19 +66,19 @@ for pair in luminance:45.7 r:45.4 g:45.4 b:46.0 a:42.1; do
   rm -rf "$T/r_$ch" "$T/ref_$ch"
   if ! $R --store "$T/rgb.store" --wall "$W" --camera $CAM --tf grey --sampling 4 --exr \
         --opacity-from "$ch" --out "$T/r_$ch" --quiet > /dev/null 2> "$T/err"; then
-    fail "render_$ch" "$(head -n 1 "$T/err")"
+    bad "render_$ch" "$(head -n 1 "$T/err")"
     continue
   fi
   rm -f "$T/r_$ch"/*.png
   if ! $REF --store "$T/rgb.store" --wall "$W" --camera $CAM --tf grey --opacity-from "$ch" \
         --out "$T/ref_$ch" > /dev/null 2> "$T/err"; then
-    fail "ref_$ch" "$(head -n 1 "$T/err")"
+    bad "ref_$ch" "$(head -n 1 "$T/err")"
     continue
   fi
   if out=$("$CMP" "$T/r_$ch" "$T/ref_$ch" --psnr-min "$floor" 2>&1); then
-    pass "opacity_from_${ch}_vs_ref: $(printf '%s\n' "$out" | tail -1 | cut -c1-70)"
+    ok "opacity_from_${ch}_vs_ref: $(printf '%s\n' "$out" | tail -1 | cut -c1-70)"
   else
-    fail "opacity_from_${ch}_vs_ref" "$(printf '%s\n' "$out" | tail -1)"
+    bad "opacity_from_${ch}_vs_ref" "$(printf '%s\n' "$out" | tail -1)"
   fi
 done
 # each channel its own picture (alpha is 255 everywhere in RGB input, so
@@ -90,11 +86,11 @@ done
 for pair in luminance:r luminance:g luminance:b luminance:a r:g r:b r:a g:b g:a b:a; do
   a=${pair%%:*} b=${pair#*:}
   if out=$("$CMP" "$T/r_$a" "$T/r_$b" --psnr-min 60 2>&1); then
-    fail "differ_${a}_$b" "opacity from $a and from $b agree: $(printf '%s\n' "$out" | tail -1)"
+    bad "differ_${a}_$b" "opacity from $a and from $b agree: $(printf '%s\n' "$out" | tail -1)"
   elif printf '%s\n' "$out" | grep -q 'psnr='; then
-    pass "differ_${a}_$b"
+    ok "differ_${a}_$b"
   else
-    fail "differ_${a}_$b" "no comparison: $(printf '%s\n' "$out" | tail -1)"
+    bad "differ_${a}_$b" "no comparison: $(printf '%s\n' "$out" | tail -1)"
   fi
 done
 
@@ -106,9 +102,9 @@ for n in 1 3; do
     --lod-error 1 --frames 2 --out "$T/np$n" --quiet > "$T/np$n.log" 2>&1
 done
 if [ "$(ls "$T/np1" 2>/dev/null | wc -l)" -eq 12 ] && diff -r "$T/np1" "$T/np3" > /dev/null; then
-  pass "ranks_1_and_3_identical"
+  ok "ranks_1_and_3_identical"
 else
-  fail "ranks_1_and_3_identical" "$(tail -n 1 "$T/np3.log") $(diff -rq "$T/np1" "$T/np3" 2>&1 | head -n 1)"
+  bad "ranks_1_and_3_identical" "$(tail -n 1 "$T/np3.log") $(diff -rq "$T/np1" "$T/np3" 2>&1 | head -n 1)"
 fi
 
 one_line bad_opacity_from "--opacity-from: bad value 'alpha' (luminance, r, g, b or a)" \
@@ -123,5 +119,4 @@ one_line grey_opacity_from_r "--opacity-from r: $T/grey.store is a grey store (u
 one_line ref_grey_opacity_from_g "--opacity-from g: $T/grey.store is a grey store (u16)" \
   $REF --store "$T/grey.store" --wall "$W" --camera $CAM --tf grey --opacity-from g --out "$T/x"
 
-echo "colour_cli: $npass passed, $nfail failed"
-[ "$nfail" -eq 0 ]
+report colour_cli

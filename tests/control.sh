@@ -10,7 +10,7 @@ BUILD=${BUILD:-build}
 PY=${PYTHON:-/usr/bin/python3}
 T=$(mktemp -d /tmp/bw_control_XXXXXX)
 trap 'rm -rf "$T"' EXIT
-pass=0; fail=0
+. tests/lib/report.sh
 "$BUILD/brickwall-prep" --synthetic demo:128 --brick 16 --shards 3 -o "$T/s" --quiet >/dev/null || { echo "FAIL prep"; exit 1; }
 . tests/lib/device.sh
 need_device control "$T/s"
@@ -38,5 +38,4 @@ for run in "stdin 1 shm" "tcp 1 shm" "stdin 3 shm" "tcp 3 tcp"; do
     echo "FAIL session $mode on $np rank(s) (exit $rc)"
   fi
 done
-echo "control: $pass passed, $fail failed"
-[ $fail -eq 0 ]
+report control

@@ -15,9 +15,7 @@
 BUILD=${BUILD:-build}
 T=$(mktemp -d /tmp/bw_corrupt_XXXXXX)
 trap 'rm -rf "$T"' EXIT
-pass=0; fail=0
-ok() { pass=$((pass + 1)); echo "PASS $1"; }
-bad() { fail=$((fail + 1)); echo "FAIL $1"; }
+. tests/lib/report.sh
 PY=/usr/bin/python3
 C="$PY tests/lib/corrupt.py"
 INFO=$BUILD/brickwall-info
@@ -206,5 +204,4 @@ for f in $(seq 0 $((FRAMES - 1))); do
   fi
 done
 
-echo "corrupt: $pass passed, $fail failed"
-[ "$fail" -eq 0 ]
+report corrupt

@@ -17,9 +17,7 @@ BUILD=${BUILD:-build}
 PY=/usr/bin/python3
 T=$(mktemp -d /tmp/bw_ct_cli_XXXXXX)
 trap 'rm -rf "$T"' EXIT
-pass=0; fail=0
-ok() { pass=$((pass + 1)); echo "PASS $1"; }
-bad() { fail=$((fail + 1)); echo "FAIL $1"; }
+. tests/lib/report.sh
 P="$BUILD/brickwall-prep"
 R="$BUILD/brickwall-render"
 C="$BUILD/brickwall-compare"
@@ -106,30 +104,22 @@ n=$(printf '%s\n' "$err" | grep -c .)
   bad "clamping warning ($n lines): $err"
 
 # ---- bad input ----------------------------------------------------------------
-expect_fail() {  # name substring cmd...
-  name=$1; sub=$2; shift 2
-  err=$("$@" 2>&1 >/dev/null); rc=$?
-  n=$(printf '%s\n' "$err" | grep -c .)
-  if [ $rc -eq 1 ] && [ "$n" -eq 1 ] && printf '%s' "$err" | grep -q -- "$sub"; then ok "$name"
-  else bad "$name (rc=$rc, $n lines): $err"; fi
-}
 for v in 40 40,0 40,-5 x,400 40,400x 40,inf; do
-  expect_fail "--window $v refused" "--window: bad .* '$v'" \
+  expect_error "--window $v refused" "--window: bad .* '$v'" \
     "$R" --store "$T/hu" --wall "$W" --window "$v" --out "$T/bad"
 done
-expect_fail "brickwall-ref --window 40 refused" "--window: bad value '40'" \
+expect_error "brickwall-ref --window 40 refused" "--window: bad value '40'" \
   "$BUILD/brickwall-ref" --store "$T/hu" --wall "$W" --camera $CAM --tf grey --window 40 --out "$T/bad"
 [ -e "$T/bad" ] && bad "something was rendered despite a bad --window"
-expect_fail "--range 5,5 refused" "--range: bad value '5,5'" \
+expect_error "--range 5,5 refused" "--range: bad value '5,5'" \
   "$P" "$T/t12.raw" --dims 40,40,24 --type u16 --range 5,5 -o "$T/nostore"
 printf 'NRRD0004\ntype: ushort\ndimension: 3\nsizes: 2 2 2\nencoding: raw\nendian: little\nmin: 0\n\n' > "$T/m.nrrd"
 head -c 16 /dev/zero >> "$T/m.nrrd"
-expect_fail "NRRD min without max refused" "m.nrrd: field 'min' given without 'max'" \
+expect_error "NRRD min without max refused" "m.nrrd: field 'min' given without 'max'" \
   "$P" "$T/m.nrrd" -o "$T/nostore"
 sed 's/^min: 0$/min: 9\nmax: 3/' "$T/m.nrrd" > "$T/m2.nrrd"
-expect_fail "NRRD min > max refused" "m2.nrrd: fields 'min' 9 and 'max' 3: need min < max" \
+expect_error "NRRD min > max refused" "m2.nrrd: fields 'min' 9 and 'max' 3: need min < max" \
   "$P" "$T/m2.nrrd" -o "$T/nostore"
 [ -e "$T/nostore" ] && bad "a store was left by a refused prep"
 
-echo "ct_cli: $pass passed, $fail failed"
-[ $fail -eq 0 ]
+report ct_cli

@@ -10,9 +10,7 @@
 # deps: optional /usr/local/sbin /usr/local/bin -- PATH entries
 PY=/usr/bin/python3   # Debian's (make test installs it), never the PATH's
 DEBIAN_PATH=/usr/local/sbin:/usr/local/bin:/usr/sbin:/usr/bin:/sbin:/bin
-pass=0; fail=0
-ok() { pass=$((pass + 1)); echo "PASS $1"; }
-bad() { fail=$((fail + 1)); echo "FAIL $1"; }
+. tests/lib/report.sh
 if [ ! -x "$PY" ]; then
   echo "FAIL $PY missing (make test installs python3)"
   exit 1
@@ -84,5 +82,4 @@ else
   sed 's/^/  | /' "$T/fix.out"
 fi
 
-echo "deps: $pass passed, $fail failed"
-[ $fail -eq 0 ]
+report deps

@@ -15,9 +15,7 @@ BUILD=${BUILD:-build}
 PY=/usr/bin/python3
 T=$(mktemp -d /tmp/bw_dicom_cli_XXXXXX)
 trap 'rm -rf "$T"' EXIT
-pass=0; fail=0
-ok() { pass=$((pass + 1)); echo "PASS $1"; }
-bad() { fail=$((fail + 1)); echo "FAIL $1"; }
+. tests/lib/report.sh
 P="$BUILD/brickwall-prep"
 I="$BUILD/brickwall-info"
 MK="$PY tests/lib/mkct.py"
@@ -59,28 +57,20 @@ printf '%s\n' "$info" | grep -q '^spacing    0.7 0.8 1.5$' &&
   bad "left in TMPDIR: $(ls "$T/tmp")"
 
 # ---- bad input ------------------------------------------------------------------
-expect_fail() {  # name substring cmd...
-  name=$1; sub=$2; shift 2
-  err=$("$@" 2>&1 >/dev/null); rc=$?
-  n=$(printf '%s\n' "$err" | grep -c .)
-  if [ $rc -eq 1 ] && [ "$n" -eq 1 ] && printf '%s' "$err" | grep -q -- "$sub"; then ok "$name"
-  else bad "$name (rc=$rc, $n lines): $err"; fi
-}
-expect_fail "without dcm2niix: what to install" \
+expect_error "without dcm2niix: what to install" \
   "s1: a folder of DICOM slices needs dcm2niix to convert it, which is not installed (apt-get install dcm2niix)" \
   env PATH=/nonexistent "$P" "$T/s1" -o "$T/nostore"
 mkdir -p "$T/junk"
 { head -c 128 /dev/zero; printf 'DICM'; head -c 300 /dev/zero | tr '\0' 'x'; } > "$T/junk/a.dcm"
-expect_fail "a non-DICOM file with the preamble" "junk: dcm2niix failed (exit [0-9]*): " \
+expect_error "a non-DICOM file with the preamble" "junk: dcm2niix failed (exit [0-9]*): " \
   "$P" "$T/junk" -o "$T/nostore"
 mkdir -p "$T/two" && cp "$T/s1"/* "$T/two/"
 $MK phantom "$T/small.raw" 16 16 4 && mkdir -p "$T/s3" && $MK dicom "$T/s3" "$T/small.raw" 16 16 4 1 1 1 1 0 &&
   for f in "$T/s3"/*; do cp "$f" "$T/two/b_$(basename "$f")"; done
-expect_fail "two series in one folder" "two: dcm2niix made 2 volumes (several series" \
+expect_error "two series in one folder" "two: dcm2niix made 2 volumes (several series" \
   "$P" "$T/two" -o "$T/nostore"
 [ -e "$T/nostore" ] && bad "a store was left by a refused prep"
 [ -z "$(ls "$T/tmp")" ] && ok "no temporary directory left after the failures" ||
   bad "left in TMPDIR after failures: $(ls "$T/tmp")"
 
-echo "dicom_cli: $pass passed, $fail failed"
-[ $fail -eq 0 ]
+report dicom_cli

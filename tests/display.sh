@@ -14,9 +14,7 @@ BUILD=${BUILD:-build}
 PY=${PYTHON:-/usr/bin/python3}
 T=$(mktemp -d /tmp/bw_display_XXXXXX)
 trap 'rm -rf "$T"' EXIT
-pass=0; fail=0
-ok() { pass=$((pass + 1)); echo "PASS $1"; }
-bad() { fail=$((fail + 1)); echo "FAIL $1"; }
+. tests/lib/report.sh
 for p in Xvfb import xdotool; do
   command -v "$p" >/dev/null || { echo "FAIL $p missing (make test installs xvfb, imagemagick, xdotool)"; exit 1; }
 done
@@ -66,5 +64,4 @@ if timeout 60 env -u DISPLAY "$BUILD/brickwall-render" --store "$T/s" --wall $W 
 else
   bad "without --display: $(head -c 400 "$T/r.err")"
 fi
-echo "display: $pass passed, $fail failed"
-[ $fail -eq 0 ]
+report display

@@ -32,9 +32,7 @@ cleanup() {
 }
 trap cleanup EXIT
 trap 'exit 130' INT TERM
-pass=0; fail=0
-ok() { pass=$((pass + 1)); echo "PASS $1"; }
-bad() { fail=$((fail + 1)); echo "FAIL $1: $2"; }
+. tests/lib/report.sh
 PREP=$BUILD/brickwall-prep
 INFO=$BUILD/brickwall-info
 REND=$BUILD/brickwall-render
@@ -263,5 +261,4 @@ else
   ok "prep killed 10 times ($hits of 10 mid-run over a $prep_ms ms prep, seed $SEED): no partial store, every rerun verifies"
 fi
 
-echo "faults: $pass passed, $fail failed"
-[ $fail -eq 0 ]
+report faults

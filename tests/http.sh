@@ -23,7 +23,7 @@ BUILD=${BUILD:-build}
 PY=${PYTHON:-/usr/bin/python3}
 T=$(mktemp -d /tmp/bw_http_XXXXXX)
 trap 'rm -rf "$T"' EXIT
-pass=0; fail=0
+. tests/lib/report.sh
 "$BUILD/brickwall-prep" --synthetic demo:128 --brick 16 --shards 3 -o "$T/s" --quiet >/dev/null || { echo "FAIL prep"; exit 1; }
 . tests/lib/device.sh
 need_device http "$T/s"
@@ -62,5 +62,4 @@ else
   fail=$((fail + 1))
   echo "FAIL session token on 0.0.0.0 (exit $rc)"
 fi
-echo "http: $pass passed, $fail failed"
-[ $fail -eq 0 ]
+report http

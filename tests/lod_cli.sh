@@ -10,9 +10,7 @@
 BUILD=${BUILD:-build}
 T=$(mktemp -d /tmp/bw_lod_cli_XXXXXX)
 trap 'rm -rf "$T"' EXIT
-pass=0; fail=0
-ok() { pass=$((pass + 1)); echo "PASS $1"; }
-bad() { fail=$((fail + 1)); echo "FAIL $1"; }
+. tests/lib/report.sh
 same_dir() {  # A B: every PNG of A is in B, byte for byte
   for f in "$1"/*.png; do cmp -s "$f" "$2/$(basename "$f")" || return 1; done
 }
@@ -101,5 +99,4 @@ $M --wall 2x2 --camera orbit:azimuth=30,elevation=20,distance=0.9 --lod-error 1 
 co=$(sh tools/csvcol.sh "$T/mb.csv" lod_coarsened); an=$(sh tools/csvcol.sh "$T/mb.csv" anon_rss_peak_mib)
 [ "$co" -gt 0 ] && [ -s "$T/mb/tile_c0_r0_00000.png" ] && awk -v a="$an" -v b="$a4" 'BEGIN {exit !(a > 0 && a <= b + 8)}' &&
   ok "1M budgets: $co bricks coarsened, frame complete, anonymous RSS peak $an MiB" || bad "1M budgets: coarsened $co, RSS $an"
-echo "lod_cli: $pass passed, $fail failed"
-[ $fail -eq 0 ]
+report lod_cli

@@ -7,9 +7,7 @@
 BUILD=${BUILD:-build}
 T=$(mktemp -d /tmp/bw_mpi_XXXXXX)
 trap 'rm -rf "$T"' EXIT
-pass=0; fail=0
-ok() { pass=$((pass + 1)); echo "PASS $1"; }
-bad() { fail=$((fail + 1)); echo "FAIL $1"; }
+. tests/lib/report.sh
 run() { timeout 120 sh tools/mpirun.sh "$@"; }
 R="$BUILD/brickwall-render --wall tests/data/wall_small.json --camera orbit:azimuth=20,elevation=25 --tf rainbow --frames 3 --quiet"
 
@@ -164,5 +162,4 @@ for d in x1 x2 x3 x4 x5; do
   [ -n "$(ls "$T/$d" 2>/dev/null)" ] && bad "$d: rendered something despite bad input"
 done
 
-echo "mpi: $pass passed, $fail failed"
-[ $fail -eq 0 ]
+report mpi

@@ -19,9 +19,7 @@ BUILD=${BUILD:-build}
 PY=/usr/bin/python3
 T=$(mktemp -d /tmp/bw_nodata_cli_XXXXXX)
 trap 'rm -rf "$T"' EXIT
-pass=0; fail=0
-ok() { pass=$((pass + 1)); echo "PASS $1"; }
-bad() { fail=$((fail + 1)); echo "FAIL $1"; }
+. tests/lib/report.sh
 P="$BUILD/brickwall-prep"
 I="$BUILD/brickwall-info"
 C="$BUILD/brickwall-compare"
@@ -130,13 +128,6 @@ $MK nifti2 "$T/nan.raw" "$T/nan.nii" f32 $N $N $N 1 1 1 &&
   ok "a NIfTI-2 float map with NaN = the raw prep, no data counted" || bad "NIfTI-2 f32 with NaN"
 
 # ---- bad input ------------------------------------------------------------------
-expect_fail() {  # name substring cmd...
-  name=$1; sub=$2; shift 2
-  err=$("$@" 2>&1 >/dev/null); rc=$?
-  n=$(printf '%s\n' "$err" | grep -c .)
-  if [ $rc -eq 1 ] && [ "$n" -eq 1 ] && printf '%s' "$err" | grep -q -- "$sub"; then ok "$name"
-  else bad "$name (rc=$rc, $n lines): $err"; fi
-}
 patch() {  # in out offset hexbytes: a copy of in with bytes replaced
   $PY -c "
 import sys
@@ -146,26 +137,25 @@ b[o:o + len(v)] = v
 open(sys.argv[2], 'wb').write(b)" "$@"
 }
 patch "$T/u16.nii" "$T/b1.nii" 4 6e2b3200000a1a0a     # \r\n swapped out of the magic
-expect_fail "NIfTI-2 bad magic" "b1.nii: bad magic (expected 'n+2'" "$P" "$T/b1.nii" -o "$T/nostore"
+expect_error "NIfTI-2 bad magic" "b1.nii: bad magic (expected 'n+2'" "$P" "$T/b1.nii" -o "$T/nostore"
 patch "$T/u16.nii" "$T/b2.nii" 4 6e6932000d0a1a0a
-expect_fail "NIfTI-2 pair magic" "b2.nii: magic 'ni2': .hdr/.img pairs are not supported" \
+expect_error "NIfTI-2 pair magic" "b2.nii: magic 'ni2': .hdr/.img pairs are not supported" \
   "$P" "$T/b2.nii" -o "$T/nostore"
 patch "$T/u16.nii" "$T/b3.nii" 24 0000000001000000      # dim[1] = 2^32
-expect_fail "NIfTI-2 dim[1] 2^32" "b3.nii: field 'dim\[1\]': bad value 4294967296 (must be in 1..2^31)" \
+expect_error "NIfTI-2 dim[1] 2^32" "b3.nii: field 'dim\[1\]': bad value 4294967296 (must be in 1..2^31)" \
   "$P" "$T/b3.nii" -o "$T/nostore"
 patch "$T/u16.nii" "$T/b4.nii" 168 1002000000000000     # vox_offset 528 < 544
-expect_fail "NIfTI-2 vox_offset 528" "b4.nii: field 'vox_offset': bad value 528 (must be a whole number >= 544)" \
+expect_error "NIfTI-2 vox_offset 528" "b4.nii: field 'vox_offset': bad value 528 (must be a whole number >= 544)" \
   "$P" "$T/b4.nii" -o "$T/nostore"
 head -c 400 "$T/u16.nii" > "$T/b5.nii"
-expect_fail "NIfTI-2 truncated header" "b5.nii: truncated header: 400 of 540 bytes (NIfTI-2)" \
+expect_error "NIfTI-2 truncated header" "b5.nii: truncated header: 400 of 540 bytes (NIfTI-2)" \
   "$P" "$T/b5.nii" -o "$T/nostore"
 head -c 3000 "$T/u16.nii" > "$T/b6.nii"
-expect_fail "NIfTI-2 truncated data" "b6.nii: truncated: data needs 12000 bytes after offset 544, file has 3000" \
+expect_error "NIfTI-2 truncated data" "b6.nii: truncated: data needs 12000 bytes after offset 544, file has 3000" \
   "$P" "$T/b6.nii" -o "$T/nostore"
 $PY -c "import struct; open('$T/allnan.raw', 'wb').write(struct.pack('<8f', *[float('nan')] * 8))"
-expect_fail "an all-NaN map" "allnan.raw: no finite voxel: all 8 voxels are NaN or infinite" \
+expect_error "an all-NaN map" "allnan.raw: no finite voxel: all 8 voxels are NaN or infinite" \
   "$P" "$T/allnan.raw" --dims 2,2,2 --type f32 -o "$T/nostore"
 [ -e "$T/nostore" ] && bad "a store was left by a refused prep"
 
-echo "nodata_cli: $pass passed, $fail failed"
-[ $fail -eq 0 ]
+report nodata_cli

@@ -18,9 +18,7 @@
 BUILD=${BUILD:-build}
 T=$(mktemp -d /tmp/bw_outofcore_XXXXXX)
 trap 'rm -rf "$T"' EXIT
-pass=0; fail=0
-ok() { pass=$((pass + 1)); echo "PASS $1"; }
-bad() { fail=$((fail + 1)); echo "FAIL $1"; }
+. tests/lib/report.sh
 same_dir() {  # A B: every PNG of A is in B, byte for byte, and A has some
   n=0
   for f in "$1"/*.png; do cmp -s "$f" "$2/$(basename "$f")" || return 1; n=$((n + 1)); done
@@ -106,5 +104,4 @@ for np in 1 3; do
   done
 done
 
-echo "outofcore: $pass passed, $fail failed"
-[ "$fail" -eq 0 ]
+report outofcore

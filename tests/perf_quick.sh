@@ -17,9 +17,7 @@
 # deps: optional pvbatch -- probed, as perf/paraview.sh does
 BUILD=${BUILD:-build}
 PY=/usr/bin/python3
-pass=0; fail=0
-ok() { pass=$((pass + 1)); echo "PASS $1"; }
-bad() { fail=$((fail + 1)); echo "FAIL $1"; }
+. tests/lib/report.sh
 T=$(mktemp -d /tmp/bw_perf_quick_XXXXXX) || { echo "FAIL mktemp"; exit 1; }
 trap 'rm -rf "$T"' EXIT
 trap 'exit 1' INT TERM
@@ -103,5 +101,4 @@ else
   echo "NOTE plot.py --check not run: $PY cannot import matplotlib (apt-get install python3-matplotlib)"
 fi
 
-echo "perf_quick: $pass passed, $fail failed"
-[ $fail -eq 0 ]
+report perf_quick

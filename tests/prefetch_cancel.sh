@@ -20,9 +20,7 @@
 BUILD=${BUILD:-build}
 T=$(mktemp -d /tmp/bw_pfcancel_XXXXXX)
 trap 'rm -rf "$T"' EXIT
-pass=0; fail=0
-ok() { pass=$((pass + 1)); echo "PASS $1"; }
-bad() { fail=$((fail + 1)); echo "FAIL $1"; }
+. tests/lib/report.sh
 "$BUILD/brickwall-prep" --synthetic demo:256 --brick 16 --shards 3 -o "$T/s" --quiet >/dev/null ||
   { echo "FAIL prep"; exit 1; }
 . tests/lib/device.sh
@@ -85,5 +83,4 @@ for np in 1 3; do
     bad "$np rank(s): $1 predictions, $2 prefetched, $3 not of the prediction in force (want 0), $4 stops, $5 dropping unread bricks (want > 0)"
   fi
 done
-echo "prefetch_cancel: $pass passed, $fail failed"
-[ $fail -eq 0 ]
+report prefetch_cancel

@@ -12,18 +12,14 @@ PREP=$BUILD/brickwall-prep
 INFO=$BUILD/brickwall-info
 MKVOL="${PYTHON:-/usr/bin/python3} tests/lib/mkvol.py"
 
-npass=0
-nfail=0
+. tests/lib/report.sh
 T=$(mktemp -d /tmp/prep_cli.XXXXXX) || { echo "FAIL setup: mktemp"; exit 1; }
 trap 'rm -rf "$T"' EXIT
 trap 'exit 130' INT TERM
 
-pass() { echo "PASS $1"; npass=$((npass + 1)); }
-fail() { echo "FAIL $1: $2"; nfail=$((nfail + 1)); }
-
 if [ ! -x "$PREP" ] || [ ! -x "$INFO" ]; then
-  fail setup "$PREP or $INFO not built (run make all)"
-  echo "prep_cli: $npass passed, $nfail failed"
+  bad setup "$PREP or $INFO not built (run make all)"
+  report prep_cli
   exit 1
 fi
 
@@ -52,27 +48,27 @@ roundtrip() {
   shift 3
   rt_st=$T/rt_$rt_name.store
   if ! "$PREP" "$@" -o "$rt_st" --quiet > "$T/rt.out" 2> "$T/rt.err"; then
-    fail "$rt_name" "prep failed: $(head -n 1 "$T/rt.err")"
+    bad "$rt_name" "prep failed: $(head -n 1 "$T/rt.err")"
     return
   fi
   rt_n=$(nlevels "$rt_st")
   if [ -z "$rt_n" ]; then
-    fail "$rt_name" "brickwall-info prints no 'levels N' line"
+    bad "$rt_name" "brickwall-info prints no 'levels N' line"
     return
   fi
   rt_got=$(summary_dims "$rt_st")
   if [ "$rt_got" != "$rt_dims" ]; then
-    fail "$rt_name" "summary dims '$rt_got', expected '$rt_dims'"
+    bad "$rt_name" "summary dims '$rt_got', expected '$rt_dims'"
     return
   fi
   if ! "$INFO" "$rt_st" --export $((rt_n - 1)) "$T/rt.exp" > /dev/null 2> "$T/rt.err"; then
-    fail "$rt_name" "export of level $((rt_n - 1)) failed: $(head -n 1 "$T/rt.err")"
+    bad "$rt_name" "export of level $((rt_n - 1)) failed: $(head -n 1 "$T/rt.err")"
     return
   fi
   if cmp -s "$rt_want" "$T/rt.exp"; then
-    pass "$rt_name"
+    ok "$rt_name"
   else
-    fail "$rt_name" "finest level $((rt_n - 1)) differs from the input: $(cmp "$rt_want" "$T/rt.exp" 2>&1 | head -n 1)"
+    bad "$rt_name" "finest level $((rt_n - 1)) differs from the input: $(cmp "$rt_want" "$T/rt.exp" 2>&1 | head -n 1)"
   fi
   rm -rf "$rt_st" "$T/rt.exp"
 }
@@ -86,10 +82,10 @@ no_store() {
   return 0
 }
 
-# bad NAME "SUB1;SUB2" STORE PREP-ARGS...: prep must fail with exactly one
+# refuses NAME "SUB1;SUB2" STORE PREP-ARGS...: prep must fail with exactly one
 # stderr line holding every substring, print nothing on stdout and leave
 # neither STORE nor STORE.tmp.* behind.
-bad() {
+refuses() {
   b_name=$1 b_want=$2 b_st=$3
   shift 3
   "$PREP" "$@" -o "$b_st" > "$T/bad.out" 2> "$T/bad.err"
@@ -97,12 +93,12 @@ bad() {
   b_lines=$(wc -l < "$T/bad.err" | tr -d ' ')
   b_msg=$(head -n 1 "$T/bad.err")
   if [ "$b_rc" -eq 0 ]; then
-    fail "bad_$b_name" "exit 0 (expected a failure)"
+    bad "bad_$b_name" "exit 0 (expected a failure)"
     rm -rf "$b_st"
     return
   fi
   if [ "$b_lines" != 1 ]; then
-    fail "bad_$b_name" "$b_lines lines on stderr, expected 1: $(tr '\n' '|' < "$T/bad.err")"
+    bad "bad_$b_name" "$b_lines lines on stderr, expected 1: $(tr '\n' '|' < "$T/bad.err")"
     return
   fi
   b_old_ifs=$IFS
@@ -110,21 +106,21 @@ bad() {
   for b_sub in $b_want; do
     if ! grep -qF -- "$b_sub" "$T/bad.err"; then
       IFS=$b_old_ifs
-      fail "bad_$b_name" "message lacks '$b_sub': $b_msg"
+      bad "bad_$b_name" "message lacks '$b_sub': $b_msg"
       return
     fi
   done
   IFS=$b_old_ifs
   if [ -s "$T/bad.out" ]; then
-    fail "bad_$b_name" "printed on stdout: $(head -n 1 "$T/bad.out")"
+    bad "bad_$b_name" "printed on stdout: $(head -n 1 "$T/bad.out")"
     return
   fi
   if ! no_store "$b_st"; then
-    fail "bad_$b_name" "left $(ls -d "$b_st" "$b_st".tmp.* 2>/dev/null | tr '\n' ' ')behind"
+    bad "bad_$b_name" "left $(ls -d "$b_st" "$b_st".tmp.* 2>/dev/null | tr '\n' ' ')behind"
     rm -rf "$b_st" "$b_st".tmp.*
     return
   fi
-  pass "bad_$b_name"
+  ok "bad_$b_name"
 }
 
 # ---- 1. round trips ---------------------------------------------------------
@@ -155,7 +151,7 @@ roundtrip nhdr_detached_u8 "$T/e.want" "19 x 23 x 29" "$T/e.nhdr" --brick 16
 # The NRRD's "spacings: 0.5 1 2" must reach the store.
 "$PREP" "$T/g.nrrd" -o "$T/sp.store" --quiet > /dev/null 2>&1
 sp=$("$INFO" "$T/sp.store" 2>/dev/null | sed -n 's/^spacing  *//p')
-if [ "$sp" = "0.5 1 2" ]; then pass nrrd_spacings; else fail nrrd_spacings "spacing '$sp', expected '0.5 1 2'"; fi
+if [ "$sp" = "0.5 1 2" ]; then ok nrrd_spacings; else bad nrrd_spacings "spacing '$sp', expected '0.5 1 2'"; fi
 rm -rf "$T/sp.store"
 
 $MKVOL nifti "$T/n8.nii.gz" u8 31 17 13 31 "$T/n8.want"
@@ -171,7 +167,7 @@ if [ -r "$MRI" ]; then
   roundtrip nifti_mri_ch2better "$T/mri.want" "301 x 370 x 316" "$MRI" --brick 64 --shards 4
   rm -f "$T/mri.want"
 else
-  fail nifti_mri_ch2better "$MRI missing"
+  bad nifti_mri_ch2better "$MRI missing"
 fi
 
 # i16 with --range: every voxel against round((v-lo)/(hi-lo)*65535), clamped.
@@ -181,18 +177,18 @@ if "$PREP" "$T/s.raw" --dims 20,10,6 --type i16 --range -1000,3000 -o "$T/s.stor
    n=$(nlevels "$T/s.store") &&
    "$INFO" "$T/s.store" --export $((n - 1)) "$T/s.exp" > /dev/null 2>> "$T/s.err"; then
   if msg=$($MKVOL rangecheck "$T/s.raw" 20 10 6 -1000 3000 "$T/s.exp"); then
-    pass raw_i16_range
+    ok raw_i16_range
   else
-    fail raw_i16_range "$msg"
+    bad raw_i16_range "$msg"
   fi
   map=$("$INFO" "$T/s.store" 2>/dev/null | sed -n 's/^mapping  *//p')
   if [ "$map" = "stored 0 = -1000, stored 65535 = 3000 (input units)" ]; then
-    pass raw_i16_range_mapping
+    ok raw_i16_range_mapping
   else
-    fail raw_i16_range_mapping "mapping '$map', expected stored 0 = -1000, stored 65535 = 3000"
+    bad raw_i16_range_mapping "mapping '$map', expected stored 0 = -1000, stored 65535 = 3000"
   fi
 else
-  fail raw_i16_range "$(head -n 1 "$T/s.err")"
+  bad raw_i16_range "$(head -n 1 "$T/s.err")"
 fi
 rm -rf "$T/s.store" "$T/s.exp"
 # ... and without --range: the data's own min and max map to 0 and 65535.
@@ -201,12 +197,12 @@ if "$PREP" "$T/s.raw" --dims 20,10,6 --type i16 -o "$T/s.store" \
    n=$(nlevels "$T/s.store") &&
    "$INFO" "$T/s.store" --export $((n - 1)) "$T/s.exp" > /dev/null 2>> "$T/s.err"; then
   if msg=$($MKVOL rangecheck "$T/s.raw" 20 10 6 auto auto "$T/s.exp"); then
-    pass raw_i16_minmax
+    ok raw_i16_minmax
   else
-    fail raw_i16_minmax "$msg"
+    bad raw_i16_minmax "$msg"
   fi
 else
-  fail raw_i16_minmax "$(head -n 1 "$T/s.err")"
+  bad raw_i16_minmax "$(head -n 1 "$T/s.err")"
 fi
 rm -rf "$T/s.store" "$T/s.exp" "$T/s.raw"
 
@@ -222,25 +218,25 @@ for cfg in "4 1" "8 3" "16 8" "64 1" "5 8"; do
   st=$T/v_$1_$2.store
   name=verify_brick$1_shards$2
   if ! out=$("$PREP" --synthetic demo:48,40,33 --brick "$1" --shards "$2" --replicated 1 -o "$st" --quiet 2>&1); then
-    fail "$name" "prep failed: $out"
+    bad "$name" "prep failed: $out"
     continue
   fi
   nb=$(echo "$out" | sed -n 's/.* \([0-9][0-9]*\) bricks,.*/\1/p')
   vout=$("$INFO" "$st" --verify 2>&1)
   vrc=$?
   if [ "$vrc" -ne 0 ]; then
-    fail "$name" "exit $vrc: $(echo "$vout" | head -n 1)"
+    bad "$name" "exit $vrc: $(echo "$vout" | head -n 1)"
   elif ! echo "$vout" | grep -q ": $nb bricks verified"; then
-    fail "$name" "expected '$nb bricks verified', got: $vout"
+    bad "$name" "expected '$nb bricks verified', got: $vout"
   else
     nsh=0
     for f in "$st"/shard-[0-9][0-9][0-9][0-9].bwd; do
       [ -f "$f" ] && nsh=$((nsh + 1))
     done
     if [ "$nsh" -ne "$2" ]; then
-      fail "$name" "$nsh shard files, expected $2"
+      bad "$name" "$nsh shard files, expected $2"
     else
-      pass "$name"
+      ok "$name"
     fi
   fi
   [ "$cfg" = "16 8" ] || rm -rf "$st"
@@ -250,7 +246,7 @@ done
 st=$T/r0.store
 "$PREP" --synthetic demo:48 --brick 16 --replicated 0 -o "$st" --quiet > /dev/null 2>&1
 r=$("$INFO" "$st" 2>/dev/null | sed -n 's/^shards .*(+ replicated levels \(.*\))$/\1/p')
-if [ "$r" = "0..0" ]; then pass replicated_0_root_only; else fail replicated_0_root_only "replicated levels '$r', expected '0..0'"; fi
+if [ "$r" = "0..0" ]; then ok replicated_0_root_only; else bad replicated_0_root_only "replicated levels '$r', expected '0..0'"; fi
 rm -rf "$st"
 
 # One flipped payload bit: exactly one bad brick, exit 1.
@@ -262,9 +258,9 @@ if "$PREP" --synthetic demo:48 --brick 16 --replicated 1 -o "$st" --quiet > /dev
   vrc=$?
   nbad=$(echo "$vout" | grep -c '^BAD brick')
   if [ "$vrc" -eq 1 ] && [ "$nbad" -eq 1 ]; then
-    pass verify_flipped_payload
+    ok verify_flipped_payload
   else
-    fail verify_flipped_payload "exit $vrc, $nbad 'BAD brick' lines (expected 1 and 1): $(echo "$vout" | head -n 2 | tr '\n' '|')"
+    bad verify_flipped_payload "exit $vrc, $nbad 'BAD brick' lines (expected 1 and 1): $(echo "$vout" | head -n 2 | tr '\n' '|')"
   fi
   # ... and exporting the level holding it fails (leaving no file), while
   # the other levels still export.
@@ -281,14 +277,14 @@ if "$PREP" --synthetic demo:48 --brick 16 --replicated 1 -o "$st" --quiet > /dev
     l=$((l + 1))
   done
   if [ "$nfailed" -ne 1 ]; then
-    fail export_flipped_payload "$nfailed of $n level exports failed, expected 1"
+    bad export_flipped_payload "$nfailed of $n level exports failed, expected 1"
   elif [ -n "$partial" ]; then
-    fail export_flipped_payload "failed export of level(s)$partial left a file"
+    bad export_flipped_payload "failed export of level(s)$partial left a file"
   else
-    pass export_flipped_payload
+    ok export_flipped_payload
   fi
 else
-  fail verify_flipped_payload "prep failed or shard-0000.bwd holds no payload"
+  bad verify_flipped_payload "prep failed or shard-0000.bwd holds no payload"
 fi
 rm -rf "$st" "$T"/flip.exp*
 
@@ -301,9 +297,9 @@ $MKVOL flip "$st/coarse.bwd" 4200
 "$INFO" "$st" --verify > "$T/cf.err" 2>&1
 rc=$?
 if [ "$rc" -eq 1 ] && [ "$(grep -c '^BAD brick .*coarse\.bwd: offset' "$T/cf.err")" -eq 1 ]; then
-  pass coarse_flip_verify_fails
+  ok coarse_flip_verify_fails
 else
-  fail coarse_flip_verify_fails "exit $rc, output: $(head -n 1 "$T/cf.err")"
+  bad coarse_flip_verify_fails "exit $rc, output: $(head -n 1 "$T/cf.err")"
 fi
 rm -rf "$st"
 
@@ -319,11 +315,11 @@ for off in 30 200 $((isize - 2)); do
     "$INFO" "$st" $mode > /dev/null 2> "$T/idx.err"
     rc=$?
     if [ "$rc" -eq 0 ] || ! grep -q 'index\.bwi' "$T/idx.err"; then
-      fail "index_flip_$off${mode:+_verify}" "exit $rc, stderr: $(head -n 1 "$T/idx.err")"
+      bad "index_flip_$off${mode:+_verify}" "exit $rc, stderr: $(head -n 1 "$T/idx.err")"
       ok=0
     fi
   done
-  [ "$ok" = 1 ] && pass "index_flip_$off"
+  [ "$ok" = 1 ] && ok "index_flip_$off"
 done
 rm -rf "$st" "$T/index.orig"
 
@@ -333,7 +329,7 @@ rm -rf "$st" "$T/index.orig"
 coarse_check() {
   cc_n=$(nlevels "$2")
   if [ -z "$cc_n" ] || [ "$cc_n" -lt 2 ]; then
-    fail "$1" "store has '$cc_n' levels, expected >= 2"
+    bad "$1" "store has '$cc_n' levels, expected >= 2"
     return
   fi
   cc_l=$((cc_n - 1))
@@ -341,26 +337,26 @@ coarse_check() {
     cc_c=$((cc_l - 1))
     if ! "$INFO" "$2" --export "$cc_l" "$T/cc_f.raw" > /dev/null 2> "$T/cc.err" ||
        ! "$INFO" "$2" --export "$cc_c" "$T/cc_c.raw" > /dev/null 2> "$T/cc.err"; then
-      fail "$1" "export of level $cc_l or $cc_c failed: $(head -n 1 "$T/cc.err")"
+      bad "$1" "export of level $cc_l or $cc_c failed: $(head -n 1 "$T/cc.err")"
       return
     fi
     cc_fd=$(level_dims "$2" "$cc_l" | tr x ' ')
     cc_cd=$(level_dims "$2" "$cc_c" | tr x ' ')
     # shellcheck disable=SC2086
     if ! cc_msg=$($MKVOL coarse "$T/cc_f.raw" $cc_fd "$3" "$T/cc_c.raw" $cc_cd); then
-      fail "$1" "level $cc_c vs $cc_l: $cc_msg"
+      bad "$1" "level $cc_c vs $cc_l: $cc_msg"
       return
     fi
     cc_l=$cc_c
   done
-  pass "$1"
+  ok "$1"
   rm -f "$T/cc_f.raw" "$T/cc_c.raw"
 }
 
 $MKVOL raw "$T/c.raw" $((9 * 7 * 5 * 2)) 51
 "$PREP" "$T/c.raw" --dims 9,7,5 --type u16 --brick 4 -o "$T/c.store" --quiet > /dev/null 2>&1
 t=$(level_table "$T/c.store")
-if [ "$t" = "3x2x2 5x4x3 9x7x5" ]; then pass coarse_levels_9x7x5; else fail coarse_levels_9x7x5 "levels '$t', expected '3x2x2 5x4x3 9x7x5'"; fi
+if [ "$t" = "3x2x2 5x4x3 9x7x5" ]; then ok coarse_levels_9x7x5; else bad coarse_levels_9x7x5 "levels '$t', expected '3x2x2 5x4x3 9x7x5'"; fi
 coarse_check coarse_mean_u16_9x7x5 "$T/c.store" 2
 $MKVOL raw "$T/c.raw" $((13 * 1 * 6)) 52
 "$PREP" "$T/c.raw" --dims 13,1,6 --type u8 --brick 2 -o "$T/c1.store" --quiet > /dev/null 2>&1
@@ -384,31 +380,31 @@ $MKVOL bad nifti-bitpix "$B/bitpix.nii"
 $MKVOL bad nifti-rgb "$B/rgb.nii"
 O=$T/out.store
 
-bad nonexistent_input "$B/nope.raw" "$O" "$B/nope.raw" --dims 2,2,2 --type u8
-bad raw_no_dims "r.raw;--dims" "$O" "$B/r.raw" --type u8
-bad raw_no_type "r.raw;--type" "$O" "$B/r.raw" --dims 4,4,4
-bad raw_too_short "short.raw;100" "$O" "$B/short.raw" --dims 5,5,5 --type u8
-bad raw_too_long "long.raw;200" "$O" "$B/long.raw" --dims 5,5,5 --type u8
-bad raw_u16_size "r.raw;64" "$O" "$B/r.raw" --dims 4,4,4 --type u16
-bad dims_zero "--dims;0,4,4" "$O" "$B/r.raw" --dims 0,4,4 --type u8
-bad type_q32 "--type;q32" "$O" "$B/r.raw" --dims 4,4,4 --type q32
-bad brick_1 "--brick;'1'" "$O" "$B/r.raw" --dims 4,4,4 --type u8 --brick 1
-bad shards_0 "--shards;'0'" "$O" "$B/r.raw" --dims 4,4,4 --type u8 --shards 0
-bad nrrd_magic "magic.nrrd;magic" "$O" "$B/magic.nrrd"
-bad nrrd_huge_sizes "huge.nrrd;sizes" "$O" "$B/huge.nrrd"
-bad nrrd_no_type "notype.nrrd;type" "$O" "$B/notype.nrrd"
-bad nrrd_bzip2 "bzip2.nrrd;encoding;bzip2" "$O" "$B/bzip2.nrrd"
-bad nrrd_truncated "short.nrrd;truncated" "$O" "$B/short.nrrd"
-bad nrrd_corrupt_gzip "badgzip.nrrd;gzip" "$O" "$B/badgzip.nrrd"
-bad nrrd_truncated_gzip "gzshort.nrrd;gzip" "$O" "$B/gzshort.nrrd" --brick 16
-bad nhdr_missing_data "nodata.nhdr;missing_data.raw" "$O" "$B/nodata.nhdr"
-bad nifti_bitpix "bitpix.nii;bitpix" "$O" "$B/bitpix.nii"
-bad nifti_rgb "rgb.nii;datatype;128" "$O" "$B/rgb.nii"
-bad unwritable_output "/proc/brickwall_nope/store" /proc/brickwall_nope/store --synthetic gradient:8
-bad input_and_synthetic "INPUT;--synthetic" "$O" "$B/r.raw" --synthetic gradient:8
-bad unknown_option "--bogus" "$O" --synthetic gradient:8 --bogus
-bad synthetic_nosuch "nosuch" "$O" --synthetic nosuch:8
-bad mem_1M "--mem" "$O" --synthetic gradient:512,512,4 --mem 1M --quiet
+refuses nonexistent_input "$B/nope.raw" "$O" "$B/nope.raw" --dims 2,2,2 --type u8
+refuses raw_no_dims "r.raw;--dims" "$O" "$B/r.raw" --type u8
+refuses raw_no_type "r.raw;--type" "$O" "$B/r.raw" --dims 4,4,4
+refuses raw_too_short "short.raw;100" "$O" "$B/short.raw" --dims 5,5,5 --type u8
+refuses raw_too_long "long.raw;200" "$O" "$B/long.raw" --dims 5,5,5 --type u8
+refuses raw_u16_size "r.raw;64" "$O" "$B/r.raw" --dims 4,4,4 --type u16
+refuses dims_zero "--dims;0,4,4" "$O" "$B/r.raw" --dims 0,4,4 --type u8
+refuses type_q32 "--type;q32" "$O" "$B/r.raw" --dims 4,4,4 --type q32
+refuses brick_1 "--brick;'1'" "$O" "$B/r.raw" --dims 4,4,4 --type u8 --brick 1
+refuses shards_0 "--shards;'0'" "$O" "$B/r.raw" --dims 4,4,4 --type u8 --shards 0
+refuses nrrd_magic "magic.nrrd;magic" "$O" "$B/magic.nrrd"
+refuses nrrd_huge_sizes "huge.nrrd;sizes" "$O" "$B/huge.nrrd"
+refuses nrrd_no_type "notype.nrrd;type" "$O" "$B/notype.nrrd"
+refuses nrrd_bzip2 "bzip2.nrrd;encoding;bzip2" "$O" "$B/bzip2.nrrd"
+refuses nrrd_truncated "short.nrrd;truncated" "$O" "$B/short.nrrd"
+refuses nrrd_corrupt_gzip "badgzip.nrrd;gzip" "$O" "$B/badgzip.nrrd"
+refuses nrrd_truncated_gzip "gzshort.nrrd;gzip" "$O" "$B/gzshort.nrrd" --brick 16
+refuses nhdr_missing_data "nodata.nhdr;missing_data.raw" "$O" "$B/nodata.nhdr"
+refuses nifti_bitpix "bitpix.nii;bitpix" "$O" "$B/bitpix.nii"
+refuses nifti_rgb "rgb.nii;datatype;128" "$O" "$B/rgb.nii"
+refuses unwritable_output "/proc/brickwall_nope/store" /proc/brickwall_nope/store --synthetic gradient:8
+refuses input_and_synthetic "INPUT;--synthetic" "$O" "$B/r.raw" --synthetic gradient:8
+refuses unknown_option "--bogus" "$O" --synthetic gradient:8 --bogus
+refuses synthetic_nosuch "nosuch" "$O" --synthetic nosuch:8
+refuses mem_1M "--mem" "$O" --synthetic gradient:512,512,4 --mem 1M --quiet
 
 # An existing store is neither replaced without --force, nor touched by a
 # failing --force run; a good --force run replaces it.
@@ -420,23 +416,23 @@ rc=$?
 lines=$(wc -l < "$T/bad.err" | tr -d ' ')
 if [ "$rc" -ne 0 ] && [ "$lines" = 1 ] && grep -qF "$E" "$T/bad.err" &&
    [ "$(cksum < "$E/index.bwi")" = "$sum0" ] && [ "$(ls -d "$E"* | wc -l)" -eq 1 ]; then
-  pass bad_existing_store
+  ok bad_existing_store
 else
-  fail bad_existing_store "exit $rc, $lines stderr lines: $(head -n 1 "$T/bad.err"); index changed or tmp left?"
+  bad bad_existing_store "exit $rc, $lines stderr lines: $(head -n 1 "$T/bad.err"); index changed or tmp left?"
 fi
 "$PREP" "$B/badgzip.nrrd" --force -o "$E" --quiet > /dev/null 2>&1
 rc=$?
 if [ "$rc" -ne 0 ] && [ "$(cksum < "$E/index.bwi")" = "$sum0" ] &&
    [ "$(ls -d "$E"* | wc -l)" -eq 1 ] && [ "$(summary_dims "$E")" = "8 x 8 x 8" ]; then
-  pass force_failing_keeps_old
+  ok force_failing_keeps_old
 else
-  fail force_failing_keeps_old "exit $rc; the old store was changed or debris left: $(ls -d "$E"* | tr '\n' ' ')"
+  bad force_failing_keeps_old "exit $rc; the old store was changed or debris left: $(ls -d "$E"* | tr '\n' ' ')"
 fi
 if "$PREP" --synthetic gradient:9 --force -o "$E" --quiet > /dev/null 2>&1 &&
    [ "$(summary_dims "$E")" = "9 x 9 x 9" ] && [ "$(ls -d "$E"* | wc -l)" -eq 1 ]; then
-  pass force_replaces
+  ok force_replaces
 else
-  fail force_replaces "after --force: dims '$(summary_dims "$E")', entries: $(ls -d "$E"* | tr '\n' ' ')"
+  bad force_replaces "after --force: dims '$(summary_dims "$E")', entries: $(ls -d "$E"* | tr '\n' ' ')"
 fi
 rm -rf "$B" "$E"
 
@@ -468,27 +464,27 @@ signal_prep() {
 K=$T/killed
 signal_prep KILL "$K"
 if [ "$done_k" = 0 ]; then
-  fail sigkill_no_store "prep finished in 0.3 s even at gradient:1536"
+  bad sigkill_no_store "prep finished in 0.3 s even at gradient:1536"
 elif [ -e "$K" ]; then
-  fail sigkill_no_store "$K exists after kill -9 (exit $rc)"
+  bad sigkill_no_store "$K exists after kill -9 (exit $rc)"
 elif "$INFO" "$K" > /dev/null 2>&1; then
-  fail sigkill_no_store "brickwall-info opens $K after kill -9"
+  bad sigkill_no_store "brickwall-info opens $K after kill -9"
 else
-  pass sigkill_no_store
+  ok sigkill_no_store
 fi
 rm -rf "$K" "$K".tmp.*
 
 signal_prep TERM "$K"
 if [ "$done_k" = 0 ]; then
-  fail sigterm_clean "prep finished in 0.3 s even at gradient:1536"
+  bad sigterm_clean "prep finished in 0.3 s even at gradient:1536"
 elif [ "$rc" -eq 0 ]; then
-  fail sigterm_clean "exit 0 after SIGTERM (store complete anyway: $([ -e "$K" ] && echo yes || echo no))"
+  bad sigterm_clean "exit 0 after SIGTERM (store complete anyway: $([ -e "$K" ] && echo yes || echo no))"
 elif ! no_store "$K"; then
-  fail sigterm_clean "exit $rc, but left $(ls -d "$K" "$K".tmp.* 2>/dev/null | tr '\n' ' ')"
+  bad sigterm_clean "exit $rc, but left $(ls -d "$K" "$K".tmp.* 2>/dev/null | tr '\n' ' ')"
 elif [ "$(wc -l < "$T/sig.err" | tr -d ' ')" != 1 ] || ! grep -q 'signal 15' "$T/sig.err"; then
-  fail sigterm_clean "exit $rc, stderr not one line naming signal 15: $(tr '\n' '|' < "$T/sig.err")"
+  bad sigterm_clean "exit $rc, stderr not one line naming signal 15: $(tr '\n' '|' < "$T/sig.err")"
 else
-  pass sigterm_clean
+  ok sigterm_clean
 fi
 rm -rf "$K" "$K".tmp.*
 
@@ -499,25 +495,25 @@ M=$T/mem.store
 rc=$?
 rss=$(sed -n 's/.*peak RSS \([0-9][0-9]*\)\(\.[0-9]*\)\{0,1\} MiB.*/\1/p' "$T/mem.out")
 if [ "$rc" -ne 0 ]; then
-  fail mem_64M "exit $rc: $(head -n 1 "$T/mem.err")"
+  bad mem_64M "exit $rc: $(head -n 1 "$T/mem.err")"
 elif [ -z "$rss" ]; then
-  fail mem_64M "no 'peak RSS X MiB' in: $(cat "$T/mem.out")"
+  bad mem_64M "no 'peak RSS X MiB' in: $(cat "$T/mem.out")"
 elif [ "$rss" -ge 128 ]; then
-  fail mem_64M "peak RSS $rss MiB >= 128 MiB for --mem 64M"
+  bad mem_64M "peak RSS $rss MiB >= 128 MiB for --mem 64M"
 else
-  pass mem_64M
+  ok mem_64M
 fi
 kb=$(tail -n 1 "$T/time.out")
 if [ -n "$kb" ] && [ "$kb" -lt $((128 * 1024)) ]; then
-  pass mem_64M_time
+  ok mem_64M_time
 else
-  fail mem_64M_time "/usr/bin/time max RSS '$kb' KiB >= 128 MiB"
+  bad mem_64M_time "/usr/bin/time max RSS '$kb' KiB >= 128 MiB"
 fi
 # The store made under the tight budget is still complete and correct.
 if "$INFO" "$M" --verify > /dev/null 2>&1 && [ "$(level_table "$M")" = "64x64x64 128x128x128 256x256x256 512x512x512" ]; then
-  pass mem_64M_store_verifies
+  ok mem_64M_store_verifies
 else
-  fail mem_64M_store_verifies "verify failed or levels '$(level_table "$M")'"
+  bad mem_64M_store_verifies "verify failed or levels '$(level_table "$M")'"
 fi
 rm -rf "$M"
 
@@ -533,9 +529,9 @@ if "$PREP" --synthetic gradient:128 --brick 16 --shards 3 -o "$S" --quiet > /dev
   # shellcheck disable=SC2086
   set -- $sizes
   if [ $# -ne 3 ]; then
-    fail shards_3_balanced "only $# of shard-0000..0002.bwd exist"
+    bad shards_3_balanced "only $# of shard-0000..0002.bwd exist"
   elif [ -e "$S/shard-0003.bwd" ]; then
-    fail shards_3_balanced "a fourth shard-0003.bwd exists"
+    bad shards_3_balanced "a fourth shard-0003.bwd exists"
   else
     min=$1 max=$1
     for s in "$@"; do
@@ -543,13 +539,13 @@ if "$PREP" --synthetic gradient:128 --brick 16 --shards 3 -o "$S" --quiet > /dev
       [ "$s" -gt "$max" ] && max=$s
     done
     if [ $(((max - min) * 10)) -le "$max" ]; then
-      pass shards_3_balanced
+      ok shards_3_balanced
     else
-      fail shards_3_balanced "sizes$sizes differ by more than 10%"
+      bad shards_3_balanced "sizes$sizes differ by more than 10%"
     fi
   fi
 else
-  fail shards_3_balanced "prep failed: $(head -n 1 "$T/sh.err")"
+  bad shards_3_balanced "prep failed: $(head -n 1 "$T/sh.err")"
 fi
 rm -rf "$S"
 
@@ -561,16 +557,15 @@ if "$PREP" "$T/flat.raw" --dims 400,300,3 --type u8 --brick 64 -o "$F" --quiet >
   n=$(nlevels "$F")
   t=$(level_table "$F")
   if [ "$n" = 4 ] && [ "$t" = "50x38x1 100x75x1 200x150x2 400x300x3" ]; then
-    pass flat_levels
+    ok flat_levels
   else
-    fail flat_levels "levels '$n' ($t), expected 4 (50x38x1 100x75x1 200x150x2 400x300x3)"
+    bad flat_levels "levels '$n' ($t), expected 4 (50x38x1 100x75x1 200x150x2 400x300x3)"
   fi
   coarse_check flat_coarse_means "$F" 1
 else
-  fail flat_levels "prep failed: $(head -n 1 "$T/fl.err")"
+  bad flat_levels "prep failed: $(head -n 1 "$T/fl.err")"
 fi
 rm -rf "$F"
 roundtrip flat_roundtrip "$T/flat.raw" "400 x 300 x 3" "$T/flat.raw" --dims 400,300,3 --type u8 --brick 64
 
-echo "prep_cli: $npass passed, $nfail failed"
-[ "$nfail" -eq 0 ]
+report prep_cli

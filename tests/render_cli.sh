@@ -4,9 +4,7 @@
 BUILD=${BUILD:-build}
 T=$(mktemp -d /tmp/bw_render_cli_XXXXXX)
 trap 'rm -rf "$T"' EXIT
-pass=0; fail=0
-ok() { pass=$((pass + 1)); echo "PASS $1"; }
-bad() { fail=$((fail + 1)); echo "FAIL $1"; }
+. tests/lib/report.sh
 R=$BUILD/brickwall-render
 
 "$BUILD/brickwall-prep" --synthetic marschner-lobb:40 --brick 16 --shards 2 -o "$T/ml" --quiet >/dev/null || bad "prep"
@@ -24,12 +22,10 @@ done
 [ $rc -eq 0 ] && [ -z "$missing" ] && ok "--help lists every option" || bad "--help (rc=$rc) missing:$missing"
 
 # bad options and files: exit 1, one line naming the problem, nothing written
-expect_fail() {  # name substring args...
-  name=$1; sub=$2; shift 2
-  err=$($R "$@" 2>&1 >/dev/null); rc=$?
-  n=$(printf '%s\n' "$err" | grep -c .)
-  if [ $rc -eq 1 ] && [ "$n" -eq 1 ] && printf '%s' "$err" | grep -q -- "$sub"; then ok "$name"
-  else bad "$name (rc=$rc, $n lines): $err"; fi
+expect_fail() {  # name substring args...: the renderer refuses args
+  ef_name=$1 ef_sub=$2
+  shift 2
+  expect_error "$ef_name" "$ef_sub" $R "$@"
 }
 expect_fail "no such store" "nosuch" --store "$T/nosuch" --out "$T/x"
 expect_fail "missing --out" "--out" --store "$T/ml"
@@ -106,5 +102,4 @@ else
   bad "render vs analytic ML: $out"
 fi
 
-echo "render_cli: $pass passed, $fail failed"
-[ $fail -eq 0 ]
+report render_cli

@@ -28,9 +28,7 @@
 # Prints PASS/FAIL lines and "shape: N passed, N failed".
 BUILD=${BUILD:-build}
 PY=${PYTHON:-/usr/bin/python3}
-pass=0; fail=0
-ok() { pass=$((pass + 1)); echo "PASS $1"; }
-bad() { fail=$((fail + 1)); echo "FAIL $1"; }
+. tests/lib/report.sh
 T=$(mktemp -d /tmp/bw_shape_XXXXXX) || { echo "FAIL mktemp"; exit 1; }
 trap 'rm -rf "$T"' EXIT
 trap 'exit 1' INT TERM
@@ -159,5 +157,4 @@ if [ $? -ne 0 ] && [ "$(printf '%s\n' "$err" | wc -l)" = 1 ] && printf '%s' "$er
   ok "unit: --opacity-unit 0 refused in one line"
 else bad "unit: --opacity-unit 0: '$err'"; fi
 
-echo "shape: $pass passed, $fail failed"
-[ $fail -eq 0 ]
+report shape

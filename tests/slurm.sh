@@ -77,9 +77,7 @@ stop_daemons() {
 }
 trap 'stop_daemons; rm -rf "$T"' EXIT
 trap 'exit 130' INT TERM
-pass=0; fail=0
-ok() { pass=$((pass + 1)); echo "PASS $1"; }
-bad() { fail=$((fail + 1)); echo "FAIL $1: $2"; }
+. tests/lib/report.sh
 REND=$BUILD/brickwall-render
 . tests/lib/faults.sh
 export POCL_CACHE_DIR=${POCL_CACHE_DIR:-/tmp/brickwall-pocl-cache}
@@ -247,5 +245,4 @@ kill_rank "srun np=2 kill rank 1" 2 1 "$T/k" salloc -Q -n 2 sh tools/mpirun.sh 2
 stop_daemons
 left=$(running $(our_pids slurmctld; our_pids slurmd; our_pids slurmstepd; our_pids munged))
 [ -z "$left" ] && ok "every daemon stopped" || bad "every daemon stopped" "still running: $left"
-echo "slurm: $pass passed, $fail failed"
-[ $fail -eq 0 ]
+report slurm

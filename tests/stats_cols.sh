@@ -6,9 +6,7 @@
 BUILD=${BUILD:-build}
 T=$(mktemp -d /tmp/bw_stats_cols_XXXXXX)
 trap 'rm -rf "$T"' EXIT
-pass=0; fail=0
-ok() { pass=$((pass + 1)); echo "PASS $1"; }
-bad() { fail=$((fail + 1)); echo "FAIL $1"; }
+. tests/lib/report.sh
 C="sh tools/csvcol.sh"
 
 printf 'frame,rank,tiles,frame_s\n0,0,2,0.500000\n0,1,0,0.250000\n1,0,2,0.125000\n' > "$T/a.csv"
@@ -65,7 +63,6 @@ else
   skipped="the renderer's header: $BUILD/brickwall-render not built"
 fi
 
-echo "stats_cols: $pass passed, $fail failed"
-[ $fail -eq 0 ] || exit 1
+report stats_cols || exit 1
 # run.sh's convention: exit 77, the reason on the last line
 [ -z "${skipped:-}" ] || { echo "SKIP $skipped"; exit 77; }

@@ -14,9 +14,7 @@
 BUILD=${BUILD:-build}
 T=$(mktemp -d /tmp/bw_steady_alloc_XXXXXX)
 trap 'rm -rf "$T"' EXIT
-pass=0; fail=0
-ok() { echo "PASS $*"; pass=$((pass + 1)); }
-bad() { echo "FAIL $*"; fail=$((fail + 1)); }
+. tests/lib/report.sh
 SO=$PWD/$BUILD/tests/malloc_count.so
 [ -f "$SO" ] || { echo "FAIL $SO missing (make builds it)"; exit 1; }
 "$BUILD/brickwall-prep" --synthetic gradient:128 --brick 32 --shards 2 -o "$T/s" --quiet > /dev/null ||
@@ -55,5 +53,4 @@ for np in 1 2; do
     ok "$np rank(s): 8 more frames ($1 RAM and $2 device misses) allocated no block of 64 KiB or more in brickwall's code ($big4 in both runs, all while the caches filled) and $((any12 - any4)) blocks of any size (at most $lim)" ||
     bad "$np rank(s): blocks of 64 KiB or more $big4 in 4 frames, $big12 in 12; any size $any4 vs $any12 (at most $lim more); misses $1 RAM, $2 device"
 done
-echo "steady_alloc: $pass passed, $fail failed"
-[ $fail -eq 0 ]
+report steady_alloc

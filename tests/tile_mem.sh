@@ -19,9 +19,7 @@
 BUILD=${BUILD:-build}
 T=$(mktemp -d /tmp/bw_tile_mem_XXXXXX)
 trap 'rm -rf "$T"' EXIT
-pass=0; fail=0
-ok() { echo "PASS $*"; pass=$((pass + 1)); }
-bad() { echo "FAIL $*"; fail=$((fail + 1)); }
+. tests/lib/report.sh
 "$BUILD/brickwall-prep" --synthetic demo:32 --brick 32 -o "$T/s" --quiet > /dev/null || { echo "FAIL prep"; exit 1; }
 . tests/lib/device.sh
 need_device tile_mem "$T/s"
@@ -77,5 +75,4 @@ f19=$(sh tools/csvcol.sh "$T/f.csv" frame anon_rss_peak_mib | awk -F, '$1 == 19 
 awk -v a="$f1" -v b="$f19" 'BEGIN { exit !(a > 0 && b <= a + 1) }' &&
   ok "20 progressive frames: anon RSS peak $f1 MiB at frame 1, $f19 MiB at frame 19" ||
   bad "frames add memory: $f1 MiB at frame 1, $f19 MiB at frame 19"
-echo "tile_mem: $pass passed, $fail failed"
-[ $fail -eq 0 ]
+report tile_mem

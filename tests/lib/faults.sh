@@ -1,7 +1,7 @@
 # tests/lib/faults.sh - sourced by tests/faults.sh and tests/slurm.sh
 # (". tests/lib/faults.sh"): killing one rank of a running render and
-# judging what is left.  The caller defines ok NAME and bad NAME WHY, and
-# sets BUILD.
+# judging what is left.  The caller defines ok NAME and bad NAME WHY
+# (tests/lib/report.sh) and sets BUILD.
 #
 # kill_rank NAME NP RANK DIR LAUNCH...: runs LAUNCH (a launcher and the
 # arguments of a render on a 2x2-tile wall, without --out and --stats) in the

@@ -38,6 +38,7 @@
 #include "dist.h"
 
 #include <errno.h>
+#include <limits.h>
 #include <mpi.h>
 #include <pthread.h>
 #include <sched.h>
@@ -57,6 +58,10 @@
 #define TAG_MAX 32767         /* the MPI_TAG_UB every MPI guarantees */
 #define TAG_NOTIFY 1
 #define TAG_GATHER 2
+
+/* dist_exchange's per-rank counts and displacements (5 x nranks ints),
+ * allocated at its first call and freed by dist_finalize */
+static int *xcounts;
 
 static pthread_mutex_t mpi_lock = PTHREAD_MUTEX_INITIALIZER;
 #define LOCK() pthread_mutex_lock(&mpi_lock)
@@ -302,6 +307,8 @@ int dist_finalize(void)
             if (b->req[i] != MPI_REQUEST_NULL)
                 MPI_Request_free(&b->req[i]);
     notify_head = NULL;
+    free(xcounts);
+    xcounts = NULL;
     int e1 = ctl != MPI_COMM_NULL ? MPI_Comm_free(&ctl) : MPI_SUCCESS;
     int e2 = MPI_Finalize();
     UNLOCK();
@@ -570,6 +577,73 @@ int dist_recv_bytes(int from, int tag, void *buf, size_t n)
     if (tag < 0 || tag > TAG_MAX)
         return bw_error(BW_ERANGE, "dist_recv_bytes: tag %d outside [0, %d]", tag, TAG_MAX);
     return recv_chunks(buf, n, from, tag, MPI_COMM_WORLD);
+}
+
+/* *buf grown to hold n records of rec bytes (capacity *cap records). */
+static int grow_records(void **buf, int64_t *cap, int64_t n, size_t rec)
+{
+    if (n <= *cap)
+        return 0;
+    int64_t c = n > 2 * *cap ? n : 2 * *cap;
+    void *p = realloc(*buf, (size_t)c * rec);
+    if (!p)
+        return bw_error(BW_ENOMEM, "dist_exchange: no memory for %lld records", (long long)c);
+    *buf = p;
+    *cap = c;
+    return 0;
+}
+
+int dist_exchange(const void *send, const int *scount, size_t rec, void **recv, int64_t *cap,
+                  int64_t *n)
+{
+    *n = 0;
+    if (nranks == 1) {
+        int rc = grow_records(recv, cap, scount[0], rec);
+        if (rc < 0)
+            return rc;
+        if (scount[0] > 0)
+            memcpy(*recv, send, (size_t)scount[0] * rec);
+        *n = scount[0];
+        return 0;
+    }
+    if (!xcounts && !(xcounts = malloc(sizeof *xcounts * 5 * (size_t)nranks)))
+        return bw_error(BW_ENOMEM, "dist_exchange: no memory for %d counts", nranks);
+    int *rcount = xcounts, *sbytes = rcount + nranks, *sdispl = sbytes + nranks;
+    int *rbytes = sdispl + nranks, *rdispl = rbytes + nranks;
+    MPI_Request req;
+    LOCK();
+    int err = MPI_Ialltoall(scount, 1, MPI_INT, rcount, 1, MPI_INT, ctl, &req);
+    UNLOCK();
+    int rc = finish(err, &req, "MPI_Ialltoall");
+    if (rc < 0)
+        return rc;
+    int64_t sent = 0, total = 0;
+    for (int r = 0; r < nranks; r++) {
+        sdispl[r] = (int)(sent * (int64_t)rec);
+        rdispl[r] = (int)(total * (int64_t)rec);
+        sbytes[r] = (int)((int64_t)scount[r] * (int64_t)rec);
+        rbytes[r] = (int)((int64_t)rcount[r] * (int64_t)rec);
+        sent += scount[r];
+        total += rcount[r];
+        if ((sent + 1) * (int64_t)rec > INT_MAX || (total + 1) * (int64_t)rec > INT_MAX) {
+            rc = bw_error(BW_ERANGE, "dist_exchange: more than %d bytes of records", INT_MAX);
+            break;
+        }
+    }
+    if (rc == 0)
+        rc = grow_records(recv, cap, total, rec);
+    /* every rank goes on, or none */
+    if (!dist_all_ok(rc == 0))
+        return rc < 0 ? rc
+                      : bw_error(BW_ENOMEM, "dist_exchange: another rank cannot take its records");
+    LOCK();
+    err = MPI_Ialltoallv(send, sbytes, sdispl, MPI_BYTE, *recv, rbytes, rdispl, MPI_BYTE, ctl,
+                         &req);
+    UNLOCK();
+    if ((rc = finish(err, &req, "MPI_Ialltoallv")) < 0)
+        return rc;
+    *n = total;
+    return 0;
 }
 
 int dist_gather_text(const char *mine, char **out)

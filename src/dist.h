@@ -99,6 +99,14 @@ int dist_recv_bytes(int from, int tag, void *buf, size_t n);
  * failure *out = NULL.  A rank 0 without memory makes every rank return
  * -BW_ENOMEM. */
 int dist_gather_text(const char *mine, char **out);
+/* Collective: every rank sends every rank a list of fixed-size records.
+ * send holds scount[r] records of `rec` bytes for each rank r in rank
+ * order; *recv (grown with realloc to *cap records; the caller frees it)
+ * receives the records sent to this rank, rank by rank, *n of them.  0, or
+ * negative with a message on every rank when one cannot hold its records
+ * or the bytes exceed MPI's int counts. */
+int dist_exchange(const void *send, const int *scount, size_t rec, void **recv, int64_t *cap,
+                  int64_t *n);
 
 /* ---- distributed brick memory ---- */
 struct dist_mem;

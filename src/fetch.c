@@ -390,6 +390,11 @@ static int stand_in(void *ctx, int64_t id, int64_t *anc)
     return 0;
 }
 
+int fetcher_has(const struct fetcher *f, int64_t id)
+{
+    return ramcache_contains(f->rc, id);
+}
+
 int fetcher_readahead(struct fetcher *f, const int64_t *ids, const float *pos, int64_t n,
                       int64_t own_bricks)
 {

@@ -9,10 +9,11 @@
  * waits.  With the kernel's own read-around on (8 MiB a fault here) a
  * frame larger than the page cache read twice its bytes from the disk
  * (perf/RESULTS.md, out of core).  The owner knows what will be asked of
- * it and roughly when, because every rank knows every tile's bricks; so
- * it hints them (store_advise: sorted, merged runs, posix_fadvise
- * WILLNEED) in walk order, FETCH_RA_WINDOW bytes ahead, and the Gets find
- * them in memory.
+ * it and roughly when, because before each frame every rank sends it the
+ * bricks of its shards that it will fetch (not cached there), with their
+ * places in its walk (render_main.c, dist_exchange); so it hints them
+ * (store_advise: sorted, merged runs, posix_fadvise WILLNEED) in walk
+ * order, READAHEAD_WINDOW bytes ahead, and the Gets find them in memory.
  *
  * Pace.  The walks run at about the same pace on every rank, so this
  * rank's own progress -- readahead_tick(), once per brick it draws, out of

@@ -173,6 +173,11 @@ const struct cull_tf *renderer_cull_tf(const struct renderer *r)
     return r->o.empty_skip && r->have_tf ? &r->ctf : NULL;
 }
 
+int renderer_has(const struct renderer *r, int64_t id)
+{
+    return devcache_contains(r->dc, id);
+}
+
 int renderer_set_tf(struct renderer *r, const struct tf *tf)
 {
     const struct store_meta *m = store_meta(r->s);

@@ -127,6 +127,8 @@ int renderer_brick_empty(const struct renderer *r, int64_t id);
 /* The TF's opacity summary (for lod_params.ctf); NULL before a TF is set or
  * with empty-space skipping off. */
 const struct cull_tf *renderer_cull_tf(const struct renderer *r);
+/* 1 when brick id is in the device cache now. */
+int renderer_has(const struct renderer *r, int64_t id);
 
 /* The level-spacing convention: sample spacing in depth for level l at
  * sampling F (smallest voxel width of l / F), and s0 (smallest finest

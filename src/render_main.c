@@ -466,6 +466,9 @@ struct job {
     struct cull_list tile_next, pred;
     struct camera prev_cam;  /* live: the camera of the frame before */
     int64_t *ra_ids, ra_cap; /* owner readahead plan (plan_readahead) */
+    struct hint *hint, *hrecv;   /* this rank's hints, and those sent to it */
+    int64_t nhint, hint_cap, hrecv_cap;
+    int *hcount;             /* hints for each rank (assign_tiles) */
     uint64_t ra_seen;        /* readahead_bytes at the last stats row */
     struct view pred_view;   /* the view predict() predicted, when have_pred */
     int have_pred;
@@ -506,7 +509,8 @@ static int assign_tiles(struct job *j)
 {
     const struct wall *w = &j->sc.wall;
     int ntiles = w->cols * w->rows;
-    if (!(j->tile_owner = malloc(sizeof *j->tile_owner * (size_t)ntiles)))
+    if (!(j->tile_owner = malloc(sizeof *j->tile_owner * (size_t)ntiles)) ||
+        !(j->hcount = calloc((size_t)j->size, sizeof *j->hcount)))
         return bw_error(BW_ENOMEM, "no memory for %d tiles", ntiles);
     if (!j->a.display) {
         for (int t = 0; t < ntiles; t++)
@@ -659,61 +663,116 @@ static int build_cut(struct job *j, const struct view *v, double lod_error)
     return build_cut_into(j, v, lod_error, &j->hist, &j->cut);
 }
 
-/* Adds to the readahead plan the bricks of this rank's shards that the
- * tiles of every rank draw in view v (cut c's pass, or the fixed level with
- * c NULL), each at base + its position in its tile's walk; *own (unless
- * NULL) += the bricks this rank's own tiles draw. */
-static int plan_view(struct job *j, const struct view *v, const struct lod_cut *c, int pass,
-                     float base, int64_t *n, int64_t *own)
+/* A readahead hint for an owner: a brick this rank will fetch and where in
+ * this rank's walk it comes (1 + that for the predicted view), for the
+ * rank owning its shard. */
+struct hint {
+    int64_t id;
+    float pos;
+    int32_t dest;
+};
+
+static int hint_cmp(const void *a, const void *b)
+{
+    const struct hint *x = a, *y = b;
+    return (x->dest > y->dest) - (x->dest < y->dest);
+}
+
+/* Appends id at walk index k to the hints unless no owner need read it
+ * (replicated, or cached here: in the device or the RAM cache now). */
+static int add_hint(struct job *j, int64_t id, double k)
+{
+    const struct store_brick *b = store_brick(j->s, id);
+    if (!b || b->shard < 0 || renderer_has(j->r, id) || fetcher_has(j->fetch, id))
+        return 0;
+    if (j->nhint == j->hint_cap) {
+        int64_t cap = j->hint_cap ? 2 * j->hint_cap : 1024;
+        struct hint *h = realloc(j->hint, sizeof *h * (size_t)cap);
+        if (!h)
+            return bw_error(BW_ENOMEM, "no memory to plan readahead");
+        j->hint = h;
+        j->hint_cap = cap;
+    }
+    int32_t dest = (int32_t)dist_shard_owner(b->shard, j->size);
+    j->hint[j->nhint++] = (struct hint){id, (float)k, dest};
+    return 0;
+}
+
+/* This rank's hints for view v (cut c's pass, or the fixed level with c
+ * NULL) and for the view predict() predicted; *own = the bricks its tiles
+ * draw in v. */
+static int list_hints(struct job *j, const struct view *v, const struct lod_cut *c, int pass,
+                      int64_t *own)
 {
     const struct wall *w = &j->sc.wall;
+    int64_t k = 0;
     int rc;
+    j->nhint = 0;
     for (int t = 0; t < w->cols * w->rows; t++) {
+        if (j->tile_owner[t] != j->rank)
+            continue;
         int64_t x0, y0;
         wall_tile_origin(w, t % w->cols, t / w->cols, &x0, &y0);
         if ((rc = renderer_tile_bricks(j->r, v, c, pass, x0, y0, w->tile_w, w->tile_h,
                                        &j->tile_next)) < 0)
             return rc;
-        int64_t m = j->tile_next.n;
-        if (own && dist_tile_owner(t, j->size) == j->rank)
-            *own += m;
-        if (*n + m > j->ra_cap) {
-            int64_t cap = 2 * (*n + m);
-            int64_t *ids = realloc(j->ra_ids, sizeof *ids * (size_t)cap);
-            if (ids)
-                j->ra_ids = ids;
-            float *pos = ids ? realloc(j->ra_pos, sizeof *pos * (size_t)cap) : NULL;
-            if (!pos)
-                return bw_error(BW_ENOMEM, "no memory to plan readahead");
-            j->ra_pos = pos;
-            j->ra_cap = cap;
-        }
-        for (int64_t i = 0; i < m; i++) {
-            const struct store_brick *b = store_brick(j->s, j->tile_next.ids[i]);
-            if (!b || b->shard < 0 || dist_shard_owner(b->shard, j->size) != j->rank)
-                continue;
-            j->ra_ids[*n] = j->tile_next.ids[i];
-            j->ra_pos[(*n)++] = base + (float)((double)i / (double)m);
-        }
+        for (int64_t i = 0; i < j->tile_next.n; i++, k++)
+            if ((rc = add_hint(j, j->tile_next.ids[i], (double)k)) < 0)
+                return rc;
     }
+    *own = k;
+    for (int64_t i = 0; i < j->nhint; i++)   /* the position in the walk */
+        j->hint[i].pos = (float)((double)j->hint[i].pos / (double)(k > 0 ? k : 1));
+    int64_t cur = j->nhint, m = j->have_pred ? j->pred.n : 0;
+    for (int64_t i = 0; i < m; i++)
+        if ((rc = add_hint(j, j->pred.ids[i], (double)i)) < 0)
+            return rc;
+    for (int64_t i = cur; i < j->nhint; i++)
+        j->hint[i].pos = 1.0f + (float)((double)j->hint[i].pos / (double)m);
     return 0;
 }
 
-/* Owner readahead (fetch.h): the bricks of this rank's shards that the
- * tiles of every rank draw in view v, then those of the view predict()
- * predicted (which the ranks prefetch while v draws: with the kernel's
- * read-around off, a Get of a page nobody hinted reads 4 KiB at a time). */
+/* Owner readahead (fetch.h).  Each rank lists the bricks its tiles draw in
+ * view v that it holds in neither cache, then those of the view predict()
+ * predicted (which it prefetches while v draws: with the kernel's
+ * read-around off, a Get of a page nobody hinted reads 4 KiB at a time),
+ * and sends each owner its part (dist_exchange); each owner plans what it
+ * receives.  An owner hinting every brick any tile draws read 12-15% of a
+ * level-6 frame's disk bytes for bricks already cached (perf/RESULTS.md).
+ * A brick cached now but evicted before it is drawn goes unhinted. */
 static int plan_readahead(struct job *j, const struct view *v, const struct lod_cut *c, int pass)
 {
-    int64_t n = 0, own = 0;
-    int rc;
+    int64_t own = 0, n = 0;
     if (!j->a.readahead)
         return 0;
-    if ((rc = plan_view(j, v, c, pass, 0.0f, &n, &own)) < 0 ||
-        (j->have_pred && (rc = plan_view(j, &j->pred_view, j->lod ? &j->cut_next : NULL,
-                                         j->lod ? j->cut_next.deepest : 0, 1.0f, &n,
-                                         NULL)) < 0))
-        return rc;
+    /* a rank that cannot list its hints still takes part, with none */
+    int err = list_hints(j, v, c, pass, &own);
+    if (err < 0)
+        j->nhint = 0;
+    if (j->nhint > 1)
+        qsort(j->hint, (size_t)j->nhint, sizeof *j->hint, hint_cmp);
+    memset(j->hcount, 0, sizeof *j->hcount * (size_t)j->size);
+    for (int64_t i = 0; i < j->nhint; i++)
+        j->hcount[j->hint[i].dest]++;
+    void *recv = j->hrecv;
+    int rc = dist_exchange(j->hint, j->hcount, sizeof *j->hint, &recv, &j->hrecv_cap, &n);
+    j->hrecv = recv;
+    if (err < 0 || rc < 0)
+        return err < 0 ? err : rc;
+    if (n > j->ra_cap) {
+        int64_t *ids = realloc(j->ra_ids, sizeof *ids * (size_t)n);
+        if (ids)
+            j->ra_ids = ids;
+        float *pos = ids ? realloc(j->ra_pos, sizeof *pos * (size_t)n) : NULL;
+        if (!pos)
+            return bw_error(BW_ENOMEM, "no memory to plan readahead");
+        j->ra_pos = pos;
+        j->ra_cap = n;
+    }
+    for (int64_t i = 0; i < n; i++) {
+        j->ra_ids[i] = j->hrecv[i].id;
+        j->ra_pos[i] = j->hrecv[i].pos;
+    }
     return fetcher_readahead(j->fetch, j->ra_ids, j->ra_pos, n, own);
 }
 
@@ -758,7 +817,7 @@ static int predict(struct job *j, const struct view *next, double lod_error)
     }
     j->pred.n = 0;
     for (int t = 0; t < w->cols * w->rows; t++) {
-        if (dist_tile_owner(t, j->size) != j->rank)
+        if (j->tile_owner[t] != j->rank)
             continue;
         int64_t x0, y0;
         wall_tile_origin(w, t % w->cols, t / w->cols, &x0, &y0);
@@ -2005,6 +2064,9 @@ static void close_job(struct job *j)
     cull_list_free(&j->pred);
     free(j->ra_ids);
     free(j->ra_pos);
+    free(j->hint);
+    free(j->hrecv);
+    free(j->hcount);
     free(j->tile_rect);
     free(j->tile_owner);
     free(j->hosts);

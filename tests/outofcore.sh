@@ -9,6 +9,9 @@
 #     device_hit_bytes + ram_hit_bytes + the bytes fetched for this frame
 #     (disk_bytes + remote_bytes - prefetch_bytes) is frame 0's total, on
 #     1 and 3 ranks;
+#   - on 3 ranks the owners hint (readahead_bytes) no more than the ranks
+#     fetch, and at least half of it: requesters list only what they do
+#     not hold;
 #   - prefetch by coherence (--prefetch on|off): close to the volume on a
 #     2x2 wall with 5-degree steps, so bricks enter the view every frame,
 #     each frame k+1 >= 1 has at most half the RAM misses with prefetch on
@@ -68,6 +71,17 @@ same_dir "$T/big" "$T/small3" && ok "3 ranks, 16M/8M: tiles byte-identical" || b
 awk -v t="$f0" '$3 != t {bad = 1} END {exit bad || NR != 4}' "$T/small3.txt" &&
   ok "3 ranks: device + RAM hits + fetched bytes = $f0 in every frame" ||
   { bad "3 ranks: bytes by source:"; cat "$T/small3.txt"; }
+# owner readahead hints only what requesters will fetch: over the 4 frames
+# the owners hint no more than the ranks fetch (disk + remote bytes,
+# prefetch included), where hinting every brick drawn hinted 1.2x that.
+# (Totals: an owner without tiles writes its row before its hint thread
+# is done, so a frame's hints can land in the next row.)
+h=$(sh tools/csvcol.sh "$T/small3.csv" readahead_bytes disk_bytes remote_bytes |
+  awk -F, '{h += $1; g += $2 + $3} END {print h, g}')
+set -- $h
+[ "$1" -le "$2" ] && [ "$((2 * $1))" -ge "$2" ] &&
+  ok "3 ranks: owners hinted $1 bytes for $2 fetched (between half and all of them)" ||
+  bad "3 ranks: owners hinted $1 bytes for $2 fetched (want between half and all)"
 
 printf '{"tiles": [2, 2], "tile_px": [128, 128], "mullion_px": [4, 4]}\n' > "$T/wall2.json"
 P="$BUILD/brickwall-render --store $T/s --wall $T/wall2.json --tf rainbow --quiet

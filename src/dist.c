@@ -59,8 +59,9 @@
 #define TAG_NOTIFY 1
 #define TAG_GATHER 2
 
-/* dist_exchange's per-rank counts and displacements (5 x nranks ints),
- * allocated at its first call and freed by dist_finalize */
+/* dist_exchange's per-rank counts and displacements (5 x nranks ints,
+ * from dist_init to dist_finalize: no rank can fail to have them when the
+ * others are already in the collective) */
 static int *xcounts;
 
 static pthread_mutex_t mpi_lock = PTHREAD_MUTEX_INITIALIZER;
@@ -141,6 +142,8 @@ int dist_init(int *argc, char ***argv, int *rank, int *size)
         return mpi_fail(err, "MPI_Comm_dup");
     if ((err = MPI_Comm_set_errhandler(ctl, MPI_ERRORS_RETURN)) != MPI_SUCCESS)
         return mpi_fail(err, "MPI_Comm_set_errhandler");
+    if (!(xcounts = malloc(sizeof *xcounts * 5 * (size_t)nranks)))
+        return bw_error(BW_ENOMEM, "no memory for %d ranks' counts", nranks);
     *rank = my_rank;
     *size = nranks;
     return 0;
@@ -606,8 +609,6 @@ int dist_exchange(const void *send, const int *scount, size_t rec, void **recv, 
         *n = scount[0];
         return 0;
     }
-    if (!xcounts && !(xcounts = malloc(sizeof *xcounts * 5 * (size_t)nranks)))
-        return bw_error(BW_ENOMEM, "dist_exchange: no memory for %d counts", nranks);
     int *rcount = xcounts, *sbytes = rcount + nranks, *sdispl = sbytes + nranks;
     int *rbytes = sdispl + nranks, *rdispl = rbytes + nranks;
     MPI_Request req;

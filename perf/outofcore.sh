@@ -47,12 +47,19 @@
 #   hints them: perf/scatter_read.py, OOC_DD_MB MiB from each shard, the 4
 #   at once, cold),measured_over_scatter_model (frame_s over the frame's
 #   disk + remote bytes / B_sc),frames_note,machine,dd_min_mb_s,
-#   dd_max_mb_s (the lowest and highest of B_dd's three samples)
+#   dd_max_mb_s (the lowest and highest of B_dd's three samples),
+#   dd_same_mb_s (B_same: the issue's "dd of the same size", the median of
+#   three: the 4 shards at once, each as many MiB as a steady frame of the
+#   level reads over 4, the second of two passes from a dropped page cache,
+#   so the page cache is full as in a steady frame; same_rates below),
+#   dd_same_first_mb_s (the first passes' median),dd_same_min_mb_s,
+#   dd_same_max_mb_s,model_same_s (disk + remote bytes / B_same),
+#   measured_over_same_dd
 # A summary per level and mode goes to stdout: steady frames (frame 1 on)
 # median, against the issue's 2.44 s at level 5 and against the disk-bound
-# model at level 6, with B_dd's range.
+# model at level 6, with B_dd's range, and against B_same.
 #
-#   BUILD=build sh perf/outofcore.sh        the full run (about 20-30 min)
+#   BUILD=build sh perf/outofcore.sh        the full run (about 25-35 min)
 #   OOC_STORE=DIR sh perf/outofcore.sh      renders an existing store of that
 #                                           volume (made as above), and
 #                                           leaves it; no lock is taken
@@ -131,6 +138,47 @@ sample_disk() {
   SCS="$SCS $SC"
 }
 
+# B_same: the issue's "dd of the same size".  The 4 shards read at once,
+# bs=16M, each as many MiB as a steady frame of the level reads from disk
+# and owners (the median of frames 1 on, over 4: $1), twice from a dropped
+# page cache; the second pass is timed (B_same), the first too (B_same0).
+# The second pass is what a steady frame meets: a page cache that the
+# bytes before filled, so every page read evicts one (where the frame's
+# bytes fit in memory, it rereads them from the page cache instead).
+same_rates() {  # MIB_PER_SHARD
+  c=$(( ($1 + 15) / 16 ))
+  drop
+  for p in 0 1; do
+    t1=$(date +%s.%N)
+    for f in "$store"/shard-*.bwd; do
+      dd if="$f" of=/dev/null bs=16M count=$c status=none &
+    done
+    wait
+    t2=$(date +%s.%N)
+    b=0
+    for f in "$store"/shard-*.bwd; do
+      sz=$(stat -c %s "$f"); want=$((c * 16 * 1048576))
+      [ "$sz" -lt "$want" ] && want=$sz
+      b=$((b + want))
+    done
+    r=$(awk -v b="$b" -v a="$t1" -v z="$t2" 'BEGIN {printf "%.1f", b / (z - a) / 1e6}')
+    [ $p = 0 ] && S0=$r || S1=$r
+  done
+  drop
+  echo "outofcore: B_same $S1 MB/s, first pass $S0 MB/s ($b bytes from 4 shards at once, twice)" >&2
+  SAMES="$SAMES $S1"; SAME0S="$SAME0S $S0"
+}
+
+# MiB per shard of a steady frame (frames 1 on; frame 0 alone if none) of
+# stats file $1: disk + remote bytes summed over ranks, median, over 4
+frame_mib() {
+  sh tools/csvcol.sh "$1" frame disk_bytes remote_bytes |
+    awk -F, '{b[$1] += $2 + $3; if ($1 > m) m = $1}
+      END { n = 0; for (f = (m > 0); f <= m; f++) v[++n] = b[f]
+            for (i = 2; i <= n; i++) { x = v[i]; for (j = i - 1; j >= 1 && v[j] > x; j--) v[j + 1] = v[j]; v[j + 1] = x }
+            printf "%d\n", (n % 2 ? v[(n + 1) / 2] : (v[n / 2] + v[n / 2 + 1]) / 2) / 4 / 1048576 + 1 }'
+}
+
 # the median, lowest and highest of its arguments (numbers)
 stat3() { printf '%s\n' "$@" | sort -g | awk '{v[NR] = $1} END {print v[int((NR + 1) / 2)], v[1], v[NR]}'; }
 
@@ -149,10 +197,10 @@ AVAIL=$(awk '/^MemAvailable:/ {printf "%.0f", $2 * 1024}' /proc/meminfo)
 printf '{"tiles": [2, 2], "tile_px": [512, 384], "mullion_px": [8, 8]}\n' > "$WORK/wall.json"
 WALL=2x2
 [ "$QUICK" = 1 ] && WALL=$WORK/wall.json
-echo "level,mode,frame,frame_s,kernel_s,bricks_drawn,device_hit_bytes,ram_hit_bytes,fetched_bytes,remote_bytes,disk_bytes,prefetch_bytes,prefetch_used_bytes,readahead_bytes,dev_hit_rate,ram_hit_rate,disk_mb_s,dd_mb_s,model_disk_s,model_s,measured_over_model,measured_over_disk_model,scatter_mb_s,measured_over_scatter_model,frames_note,machine,dd_min_mb_s,dd_max_mb_s" > "$out"
+echo "level,mode,frame,frame_s,kernel_s,bricks_drawn,device_hit_bytes,ram_hit_bytes,fetched_bytes,remote_bytes,disk_bytes,prefetch_bytes,prefetch_used_bytes,readahead_bytes,dev_hit_rate,ram_hit_rate,disk_mb_s,dd_mb_s,model_disk_s,model_s,measured_over_model,measured_over_disk_model,scatter_mb_s,measured_over_scatter_model,frames_note,machine,dd_min_mb_s,dd_max_mb_s,dd_same_mb_s,dd_same_first_mb_s,dd_same_min_mb_s,dd_same_max_mb_s,model_same_s,measured_over_same_dd" > "$out"
 
 for L in $LEVELS; do
-  DDS=""; SCS=""
+  DDS=""; SCS=""; SAMES=""; SAME0S=""
   sample_disk
   for mode in on off; do
     n=$FRAMES
@@ -171,10 +219,15 @@ for L in $LEVELS; do
     echo "outofcore: level $L, $mode: $n frames in $(( $(date +%s) - t1 )) s" >&2
     rm -rf "$WORK/o_img"
     sample_disk
+    [ "$mode" = on ] && FMIB=$(frame_mib "$st")
+    same_rates "$FMIB"
   done
+  same_rates "$FMIB"
   set -- $(stat3 $DDS); DD=$1; DDLO=$2; DDHI=$3
   set -- $(stat3 $SCS); SC=$1
-  echo "outofcore: level $L: B_dd median $DD MB/s (samples$DDS), B_sc median $SC MB/s" >&2
+  set -- $(stat3 $SAMES); SAME=$1; SAMELO=$2; SAMEHI=$3
+  set -- $(stat3 $SAME0S); SAME0=$1
+  echo "outofcore: level $L: B_dd median $DD MB/s (samples$DDS), B_sc median $SC MB/s, B_same median $SAME MB/s (samples$SAMES; first passes$SAME0S) for $FMIB MiB a shard" >&2
   for mode in on off; do
     n=$FRAMES
     [ "$L" = 6 ] && n=$FRAMES6
@@ -184,7 +237,8 @@ for L in $LEVELS; do
     sh tools/csvcol.sh "$st" frame frame_s kernel_s bricks_drawn device_hit_bytes ram_hit_bytes \
       disk_bytes remote_bytes prefetch_bytes prefetch_used_bytes readahead_bytes upload_s |
     awk -F, -v L="$L" -v mode="$mode" -v dd="$DD" -v sc="$SC" -v get="$GET" -v avail="$AVAIL" \
-        -v note="$note" -v mach="$M" -v np="$NP" -v ddlo="$DDLO" -v ddhi="$DDHI" '
+        -v note="$note" -v mach="$M" -v np="$NP" -v ddlo="$DDLO" -v ddhi="$DDHI" \
+        -v same="$SAME" -v same0="$SAME0" -v samelo="$SAMELO" -v samehi="$SAMEHI" '
       { f = $1; if ($2 > fs[f]) fs[f] = $2; if ($3 > ks[f]) ks[f] = $3; bd[f] += $4; dh[f] += $5
         rh[f] += $6; db[f] += $7; rb[f] += $8; pb[f] += $9; pu[f] += $10; ra[f] += $11
         if ($12 > us[f]) us[f] = $12; if (f > maxf) maxf = f }
@@ -201,9 +255,12 @@ for L in $LEVELS; do
           om = model > 0 ? fs[f] / model : 0
           od = mdisk > 0 ? fs[f] / mdisk : 0
           osc = io > 0 && sc > 0 ? fs[f] / (io / (sc * 1e6)) : 0
-          printf "%s,%s,%d,%.3f,%.3f,%d,%.0f,%.0f,%.0f,%.0f,%.0f,%.0f,%.0f,%.0f,%.3f,%.3f,%.1f,%s,%.3f,%.3f,%.3f,%.3f,%s,%.3f,%s,%s,%s,%s\n",
+          msame = io / (same * 1e6)
+          osame = msame > 0 ? fs[f] / msame : 0
+          printf "%s,%s,%d,%.3f,%.3f,%d,%.0f,%.0f,%.0f,%.0f,%.0f,%.0f,%.0f,%.0f,%.3f,%.3f,%.1f,%s,%.3f,%.3f,%.3f,%.3f,%s,%.3f,%s,%s,%s,%s,%s,%s,%s,%s,%.3f,%.3f\n",
             L, mode, f, fs[f], ks[f], bd[f], dh[f], rh[f], fetched, rb[f], db[f], pb[f], pu[f], ra[f],
-            devr, ramr, rate, dd, mdisk, model, om, od, sc, osc, note, mach, ddlo, ddhi
+            devr, ramr, rate, dd, mdisk, model, om, od, sc, osc, note, mach, ddlo, ddhi,
+            same, same0, samelo, samehi, msame, osame
         }
       }' >> "$out"
   done
@@ -215,11 +272,11 @@ for L in $LEVELS; do
   for mode in on off; do
     # (our own CSV, not a stats file: its path unquoted, which
     # tests/stats_cols.sh does not take for a stats read)
-    sh tools/csvcol.sh ${out} level mode frame frame_s dev_hit_rate ram_hit_rate measured_over_model measured_over_disk_model fetched_bytes measured_over_scatter_model dd_mb_s scatter_mb_s dd_min_mb_s dd_max_mb_s |
-      awk -F, -v L="$L" -v m="$mode" '$1 == L && $2 == m && $3 >= 1 {n++; t[n] = $4; d += $5; r += $6; x[n] = $7; y[n] = $8; b += $9; z[n] = $10; dd = $11; sc = $12; lo = $13; hi = $14}
+    sh tools/csvcol.sh ${out} level mode frame frame_s dev_hit_rate ram_hit_rate measured_over_model measured_over_disk_model fetched_bytes measured_over_scatter_model dd_mb_s scatter_mb_s dd_min_mb_s dd_max_mb_s measured_over_same_dd dd_same_mb_s dd_same_min_mb_s dd_same_max_mb_s |
+      awk -F, -v L="$L" -v m="$mode" '$1 == L && $2 == m && $3 >= 1 {n++; t[n] = $4; d += $5; r += $6; x[n] = $7; y[n] = $8; b += $9; z[n] = $10; dd = $11; sc = $12; lo = $13; hi = $14; q[n] = $15; sm = $16; slo = $17; shi = $18}
         function med(a, n,   i, j, v) { for (i = 2; i <= n; i++) { v = a[i]; for (j = i - 1; j >= 1 && a[j] > v; j--) a[j + 1] = a[j]; a[j + 1] = v } return n % 2 ? a[(n + 1) / 2] : (a[n / 2] + a[n / 2 + 1]) / 2 }
-        END { if (!n) exit; mt = med(t, n); printf "level %s prefetch/readahead %s: steady frame median %.3f s (%d frames), device hits %.2f, RAM hits %.2f, fetched %.2f GB/frame, measured/model %.2f, measured/disk-bound %.2f (B_dd %s MB/s, samples %s-%s), measured/scatter-bound %.2f (B_sc %s MB/s)%s\n",
-          L, m, mt, n, d / n, r / n, b / n / 1e9, med(x, n), med(y, n), dd, lo, hi, med(z, n), sc,
+        END { if (!n) exit; mt = med(t, n); printf "level %s prefetch/readahead %s: steady frame median %.3f s (%d frames), device hits %.2f, RAM hits %.2f, fetched %.2f GB/frame, measured/model %.2f, measured/disk-bound %.2f (B_dd %s MB/s, samples %s-%s), measured/scatter-bound %.2f (B_sc %s MB/s), measured/same-size dd %.2f (B_same %s MB/s, samples %s-%s)%s\n",
+          L, m, mt, n, d / n, r / n, b / n / 1e9, med(x, n), med(y, n), dd, lo, hi, med(z, n), sc, med(q, n), sm, slo, shi,
           L == 5 ? sprintf("; 2.44 s / this = %.2fx (goal >= 3)", 2.44 / mt) : "" }'
   done
 done

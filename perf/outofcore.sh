@@ -106,26 +106,34 @@ fi
 
 drop() { for f in "$store"/shard-*.bwd; do dd if="$f" iflag=nocache count=0 status=none; done; }
 
+# read_shards MIB: the 4 shards at once (one dd each, as the 4 owners
+# read), MIB MiB from each in 16 MiB blocks, from wherever the page cache
+# is; RB = the bytes read, RR = MB/s
+read_shards() {
+  c=$(( ($1 + 15) / 16 ))
+  t1=$(date +%s.%N)
+  for f in "$store"/shard-*.bwd; do
+    dd if="$f" of=/dev/null bs=16M count=$c status=none &
+  done
+  wait
+  t2=$(date +%s.%N)
+  RB=0
+  for f in "$store"/shard-*.bwd; do
+    sz=$(stat -c %s "$f"); want=$((c * 16 * 1048576))
+    [ "$sz" -lt "$want" ] && want=$sz
+    RB=$((RB + want))
+  done
+  RR=$(awk -v b="$RB" -v a="$t1" -v z="$t2" 'BEGIN {printf "%.1f", b / (z - a) / 1e6}')
+}
+
 # The disk's rates, sampled three times a level: this VM's disk gave
 # 1147 to 2647 MB/s to the same dd minutes apart (perf/RESULTS.md).
 # B_dd: the four shards read cold at once; B_sc: scattered, hinted.
 disk_rates() {
   drop
-  t1=$(date +%s.%N)
-  for f in "$store"/shard-*.bwd; do
-    dd if="$f" of=/dev/null bs=16M count=$(( (DD_MB + 15) / 16 )) status=none &
-  done
-  wait
-  t2=$(date +%s.%N)
-  dd_bytes=0
-  for f in "$store"/shard-*.bwd; do
-    sz=$(stat -c %s "$f")
-    want=$(( ( (DD_MB + 15) / 16 ) * 16 * 1048576 ))
-    [ "$sz" -lt "$want" ] && want=$sz
-    dd_bytes=$((dd_bytes + want))
-  done
-  DD=$(awk -v b="$dd_bytes" -v a="$t1" -v c="$t2" 'BEGIN {printf "%.1f", b / (c - a) / 1e6}')
-  echo "outofcore: B_dd $DD MB/s ($dd_bytes bytes from 4 shards at once, cold)" >&2
+  read_shards "$DD_MB"
+  DD=$RR
+  echo "outofcore: B_dd $DD MB/s ($RB bytes from 4 shards at once, cold)" >&2
   drop
   SC=$(/usr/bin/python3 perf/scatter_read.py "$DD_MB" "$store"/shard-*.bwd)
   echo "outofcore: B_sc $SC MB/s (512 KiB pieces at random places, hinted, 4 shards at once, cold)" >&2
@@ -146,26 +154,11 @@ sample_disk() {
 # bytes before filled, so every page read evicts one (where the frame's
 # bytes fit in memory, it rereads them from the page cache instead).
 same_rates() {  # MIB_PER_SHARD
-  c=$(( ($1 + 15) / 16 ))
   drop
-  for p in 0 1; do
-    t1=$(date +%s.%N)
-    for f in "$store"/shard-*.bwd; do
-      dd if="$f" of=/dev/null bs=16M count=$c status=none &
-    done
-    wait
-    t2=$(date +%s.%N)
-    b=0
-    for f in "$store"/shard-*.bwd; do
-      sz=$(stat -c %s "$f"); want=$((c * 16 * 1048576))
-      [ "$sz" -lt "$want" ] && want=$sz
-      b=$((b + want))
-    done
-    r=$(awk -v b="$b" -v a="$t1" -v z="$t2" 'BEGIN {printf "%.1f", b / (z - a) / 1e6}')
-    [ $p = 0 ] && S0=$r || S1=$r
-  done
+  read_shards "$1"; S0=$RR
+  read_shards "$1"; S1=$RR
   drop
-  echo "outofcore: B_same $S1 MB/s, first pass $S0 MB/s ($b bytes from 4 shards at once, twice)" >&2
+  echo "outofcore: B_same $S1 MB/s, first pass $S0 MB/s ($RB bytes from 4 shards at once, twice)" >&2
   SAMES="$SAMES $S1"; SAME0S="$SAME0S $S0"
 }
 

@@ -61,7 +61,7 @@ LDLIBS   := -lOpenCL -lpng -lOpenEXRCore-3_1 -lcjson -ltiff -lz -lm -lpthread -l
 MPI_CFLAGS = $(shell mpicc --showme:compile 2>/dev/null)
 MPI_LIBS   = $(shell mpicc --showme:link 2>/dev/null)
 
-LIB_SRC  := $(filter-out %_main.c src/dist.c src/display.c,$(wildcard src/*.c preprocess/*.c))
+LIB_SRC  := $(filter-out %_main.c src/render_%.c src/dist.c src/display.c,$(wildcard src/*.c preprocess/*.c))
 LIB_OBJ  := $(LIB_SRC:%.c=$(BUILD)/obj/%.o) $(BUILD)/obj/gen/kernel_src.o \
             $(BUILD)/obj/gen/http_page.o
 LIB      := $(BUILD)/libbrickwall.a
@@ -115,9 +115,11 @@ $(BUILD)/brickwall-%: $(BUILD)/obj/src/%_main.o $(LIB)
 # and SDL2 (src/display.c, its windows on the wall with --display).
 SDL_CFLAGS = $(shell sdl2-config --cflags 2>/dev/null)
 SDL_LIBS   = $(shell sdl2-config --libs 2>/dev/null)
-$(BUILD)/obj/src/dist.o $(BUILD)/obj/src/render_main.o: CFLAGS += $(MPI_CFLAGS)
+# Its own files, src/render_*.c (render_job.h), are not in the library.
+RENDER_OBJ = $(patsubst src/%.c,$(BUILD)/obj/src/%.o,$(wildcard src/render_*.c))
+$(BUILD)/obj/src/dist.o: CFLAGS += $(MPI_CFLAGS)
 $(BUILD)/obj/src/display.o: CFLAGS += $(SDL_CFLAGS)
-$(BUILD)/brickwall-render: $(BUILD)/obj/src/render_main.o $(BUILD)/obj/src/dist.o \
+$(BUILD)/brickwall-render: $(RENDER_OBJ) $(BUILD)/obj/src/dist.o \
                            $(BUILD)/obj/src/display.o $(LIB)
 	$(CC) $(CFLAGS) $^ -o $@ $(LDLIBS) $(MPI_LIBS) $(SDL_LIBS)
 

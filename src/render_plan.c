@@ -115,7 +115,8 @@ static int list_hints(struct job *j, const struct view *v, const struct lod_cut 
  * and sends each owner its part (dist_exchange); each owner plans what it
  * receives.  An owner hinting every brick any tile draws read 12-15% of a
  * level-6 frame's disk bytes for bricks already cached (perf/RESULTS.md).
- * A brick cached now but evicted before it is drawn goes unhinted. */
+ * A brick cached now but evicted before it is drawn goes unhinted (0-10
+ * bricks a rank and frame at level 6). */
 int job_plan_readahead(struct job *j, const struct view *v, const struct lod_cut *c, int pass)
 {
     int64_t own = 0, n = 0;

@@ -34,10 +34,12 @@
 
 #include <stdint.h>
 
-/* The renderer's window and batch (readahead_create): 1 GiB a rank, so 4
- * ranks keep 4 GiB of a frame's bricks on the way; 256 MiB windows were no
- * faster and left the disk idle more (perf/RESULTS.md, out of core). */
-#define READAHEAD_WINDOW ((int64_t)1024 << 20)
+/* The renderer's window and batch (readahead_create): 256 MiB a rank.
+ * With the requesters' miss lists, 1 GiB windows hinted a level-6 Get 4 s
+ * ahead at the median, and many of the pages were gone by then: 256 MiB
+ * had 40% fewer major faults and frames as fast (perf/RESULTS.md, out of
+ * core).  Before the lists, 256 MiB had left the disk idle more. */
+#define READAHEAD_WINDOW ((int64_t)256 << 20)
 #define READAHEAD_BATCH ((int64_t)16 << 20)
 
 struct readahead;

@@ -163,13 +163,13 @@ same_rates() {  # MIB_PER_SHARD
 }
 
 # MiB per shard of a steady frame (frames 1 on; frame 0 alone if none) of
-# stats file $1: disk + remote bytes summed over ranks, median, over 4
+# stats file $1: disk + remote bytes summed over ranks, median (stat3),
+# over 4
 frame_mib() {
-  sh tools/csvcol.sh "$1" frame disk_bytes remote_bytes |
+  set -- $(stat3 $(sh tools/csvcol.sh "$1" frame disk_bytes remote_bytes |
     awk -F, '{b[$1] += $2 + $3; if ($1 > m) m = $1}
-      END { n = 0; for (f = (m > 0); f <= m; f++) v[++n] = b[f]
-            for (i = 2; i <= n; i++) { x = v[i]; for (j = i - 1; j >= 1 && v[j] > x; j--) v[j + 1] = v[j]; v[j + 1] = x }
-            printf "%d\n", (n % 2 ? v[(n + 1) / 2] : (v[n / 2] + v[n / 2 + 1]) / 2) / 4 / 1048576 + 1 }'
+      END { for (f = (m > 0); f <= m; f++) printf "%.0f\n", b[f] }'))
+  awk -v b="$1" 'BEGIN {printf "%d\n", b / 4 / 1048576 + 1}'
 }
 
 # the median, lowest and highest of its arguments (numbers)

@@ -74,6 +74,17 @@ static int add_hint(struct job *j, int64_t id, double k)
     return 0;
 }
 
+/* Tile t's bricks in view v (cut c's pass, or the fixed level with c
+ * NULL), in drawing order, into j->tile_next. */
+static int tile_bricks(struct job *j, int t, const struct view *v, const struct lod_cut *c,
+                       int pass)
+{
+    const struct wall *w = &j->sc.wall;
+    int64_t x0, y0;
+    wall_tile_origin(w, t % w->cols, t / w->cols, &x0, &y0);
+    return renderer_tile_bricks(j->r, v, c, pass, x0, y0, w->tile_w, w->tile_h, &j->tile_next);
+}
+
 /* This rank's hints for view v (cut c's pass, or the fixed level with c
  * NULL) and for the view job_predict() predicted; *own = the bricks its tiles
  * draw in v. */
@@ -87,10 +98,7 @@ static int list_hints(struct job *j, const struct view *v, const struct lod_cut 
     for (int t = 0; t < w->cols * w->rows; t++) {
         if (j->tile_owner[t] != j->rank)
             continue;
-        int64_t x0, y0;
-        wall_tile_origin(w, t % w->cols, t / w->cols, &x0, &y0);
-        if ((rc = renderer_tile_bricks(j->r, v, c, pass, x0, y0, w->tile_w, w->tile_h,
-                                       &j->tile_next)) < 0)
+        if ((rc = tile_bricks(j, t, v, c, pass)) < 0)
             return rc;
         for (int64_t i = 0; i < j->tile_next.n; i++, k++)
             if ((rc = add_hint(j, j->tile_next.ids[i], (double)k)) < 0)
@@ -196,10 +204,7 @@ int job_predict(struct job *j, const struct view *next, double lod_error)
     for (int t = 0; t < w->cols * w->rows; t++) {
         if (j->tile_owner[t] != j->rank)
             continue;
-        int64_t x0, y0;
-        wall_tile_origin(w, t % w->cols, t / w->cols, &x0, &y0);
-        if ((rc = renderer_tile_bricks(j->r, next, c, pass, x0, y0, w->tile_w, w->tile_h,
-                                       &j->tile_next)) < 0)
+        if ((rc = tile_bricks(j, t, next, c, pass)) < 0)
             return rc;
         if ((rc = pred_append(&j->pred, &j->tile_next)) < 0)
             return rc;

@@ -3,6 +3,7 @@
 #include "bw.h"
 
 #include <stdarg.h>
+#include <stdlib.h>
 #include <stdio.h>
 #include <string.h>
 #include <strings.h>
@@ -88,6 +89,28 @@ int bw_mul_size(size_t a, size_t b, size_t *out)
     if (a != 0 && b > SIZE_MAX / a)
         return -BW_ERANGE;
     *out = a * b;
+    return 0;
+}
+
+int bw_grow(void *pp, int64_t *cap, int64_t need, size_t elem, int64_t first)
+{
+    if (need <= *cap)
+        return 0;
+    int64_t c = *cap > first ? *cap : first > 0 ? first : 1;
+    while (c < need) {
+        if (c > INT64_MAX / 2)
+            return -BW_ENOMEM;
+        c *= 2;
+    }
+    size_t bytes;
+    if ((uint64_t)c > SIZE_MAX || bw_mul_size((size_t)c, elem, &bytes) < 0)
+        return -BW_ENOMEM;
+    void *old, *p;
+    memcpy(&old, pp, sizeof old);   /* pp may point to any object pointer */
+    if (!(p = realloc(old, bytes)))
+        return -BW_ENOMEM;
+    memcpy(pp, &p, sizeof p);
+    *cap = c;
     return 0;
 }
 

@@ -58,6 +58,12 @@ void bw_log(const char *fmt, ...) __attribute__((format(printf, 1, 2)));
  * overflow (no message recorded; callers name the field). */
 int bw_mul_size(size_t a, size_t b, size_t *out);
 
+/* Array growth.  pp points to an array pointer (any element type) whose
+ * array holds *cap elements of elem bytes; makes room for at least need,
+ * doubling from max(*cap, first).  0, or -BW_ENOMEM with the array and *cap
+ * unchanged (no message recorded; callers name what did not fit). */
+int bw_grow(void *pp, int64_t *cap, int64_t need, size_t elem, int64_t first);
+
 /* Monotonic wall clock in seconds. */
 double bw_now(void);
 

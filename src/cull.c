@@ -36,17 +36,21 @@ int cull_tf_transparent(const struct cull_tf *c, unsigned vmin, unsigned vmax)
     return c->prefix[i1 + 1] - c->prefix[i0] == 0;
 }
 
-static int push(struct cull_list *l, int64_t id)
+int cull_list_push(struct cull_list *l, int64_t id)
 {
-    if (l->n == l->cap) {
-        int64_t cap = l->cap ? 2 * l->cap : 256;
-        int64_t *p = realloc(l->ids, sizeof *p * (size_t)cap);
-        if (!p)
-            return bw_error(BW_ENOMEM, "cull: no memory for %lld bricks", (long long)cap);
-        l->ids = p;
-        l->cap = cap;
-    }
+    if (bw_grow(&l->ids, &l->cap, l->n + 1, sizeof *l->ids, 256) < 0)
+        return bw_error(BW_ENOMEM, "cull: no memory for %lld bricks", (long long)l->n + 1);
     l->ids[l->n++] = id;
+    return 0;
+}
+
+int cull_list_append(struct cull_list *a, const struct cull_list *b)
+{
+    if (bw_grow(&a->ids, &a->cap, a->n + b->n, sizeof *a->ids, 256) < 0)
+        return bw_error(BW_ENOMEM, "cull: no memory for %lld bricks", (long long)(a->n + b->n));
+    if (b->n > 0)
+        memcpy(a->ids + a->n, b->ids, sizeof *b->ids * (size_t)b->n);
+    a->n += b->n;
     return 0;
 }
 
@@ -153,7 +157,7 @@ int cull_tile(const struct store *s, const struct view *v, double x0, double y0,
     }
     qsort(keys, (size_t)nk, sizeof *keys, cmp_key);
     for (int64_t i = 0; i < nk && rc == 0; i++)
-        rc = push(list, keys[i].id);
+        rc = cull_list_push(list, keys[i].id);
     free(keys);
 out:
     free(cur);

@@ -55,6 +55,10 @@ int cull_tile(const struct store *s, const struct view *v, double x0, double y0,
               double w, double h, int level, const struct cull_tf *ctf,
               struct cull_list *list);
 void cull_list_free(struct cull_list *list);
+/* Appends id to list.  0 or -BW_ENOMEM. */
+int cull_list_push(struct cull_list *list, int64_t id);
+/* Appends b's bricks to a.  0 or -BW_ENOMEM. */
+int cull_list_append(struct cull_list *a, const struct cull_list *b);
 
 /* Tile-pixel rectangle [*i0, *i1) x [*j0, *j1) that brick id's owner box can
  * cover on a tile at canvas (x0, y0) of w x h pixels (conservative; the whole

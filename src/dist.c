@@ -63,6 +63,9 @@
  * from dist_init to dist_finalize: no rank can fail to have them when the
  * others are already in the collective) */
 static int *xcounts;
+/* per rank, the lowest rank of its node (the ranks that share memory,
+ * MPI_COMM_TYPE_SHARED); from dist_init to dist_finalize */
+static int *node_of;
 
 static pthread_mutex_t mpi_lock = PTHREAD_MUTEX_INITIALIZER;
 #define LOCK() pthread_mutex_lock(&mpi_lock)
@@ -142,14 +145,33 @@ int dist_init(int *argc, char ***argv, int *rank, int *size)
         return mpi_fail(err, "MPI_Comm_dup");
     if ((err = MPI_Comm_set_errhandler(ctl, MPI_ERRORS_RETURN)) != MPI_SUCCESS)
         return mpi_fail(err, "MPI_Comm_set_errhandler");
-    if (!(xcounts = malloc(sizeof *xcounts * 5 * (size_t)nranks)))
+    if (!(xcounts = malloc(sizeof *xcounts * 5 * (size_t)nranks)) ||
+        !(node_of = malloc(sizeof *node_of * (size_t)nranks)))
         return bw_error(BW_ENOMEM, "no memory for %d ranks' counts", nranks);
+    /* before the progress thread: blocking collectives are fine here */
+    MPI_Comm node;
+    int lowest = my_rank;
+    if ((err = MPI_Comm_split_type(MPI_COMM_WORLD, MPI_COMM_TYPE_SHARED, my_rank, MPI_INFO_NULL,
+                                   &node)) != MPI_SUCCESS)
+        return mpi_fail(err, "MPI_Comm_split_type");
+    err = MPI_Allreduce(MPI_IN_PLACE, &lowest, 1, MPI_INT, MPI_MIN, node);
+    MPI_Comm_free(&node);
+    if (err != MPI_SUCCESS)
+        return mpi_fail(err, "MPI_Allreduce of the node's ranks");
+    if ((err = MPI_Allgather(&lowest, 1, MPI_INT, node_of, 1, MPI_INT, ctl)) != MPI_SUCCESS)
+        return mpi_fail(err, "MPI_Allgather of the ranks' nodes");
     *rank = my_rank;
     *size = nranks;
     return 0;
 }
 
 int dist_serialized(void) { return thread_level >= MPI_THREAD_SERIALIZED; }
+
+int dist_same_node(int rank)
+{
+    return rank == my_rank ||
+           (node_of && rank >= 0 && rank < nranks && node_of[rank] == node_of[my_rank]);
+}
 
 /* ---- notifications (rank 0's pending sends) ---- */
 
@@ -312,6 +334,8 @@ int dist_finalize(void)
     notify_head = NULL;
     free(xcounts);
     xcounts = NULL;
+    free(node_of);
+    node_of = NULL;
     int e1 = ctl != MPI_COMM_NULL ? MPI_Comm_free(&ctl) : MPI_SUCCESS;
     int e2 = MPI_Finalize();
     UNLOCK();
@@ -582,17 +606,11 @@ int dist_recv_bytes(int from, int tag, void *buf, size_t n)
     return recv_chunks(buf, n, from, tag, MPI_COMM_WORLD);
 }
 
-/* *buf grown to hold n records of rec bytes (capacity *cap records). */
-static int grow_records(void **buf, int64_t *cap, int64_t n, size_t rec)
+/* *recv grown to hold n records of rec bytes (capacity *cap records). */
+static int grow_records(void **recv, int64_t *cap, int64_t n, size_t rec)
 {
-    if (n <= *cap)
-        return 0;
-    int64_t c = n > 2 * *cap ? n : 2 * *cap;
-    void *p = realloc(*buf, (size_t)c * rec);
-    if (!p)
-        return bw_error(BW_ENOMEM, "dist_exchange: no memory for %lld records", (long long)c);
-    *buf = p;
-    *cap = c;
+    if (bw_grow(recv, cap, n, rec, 1) < 0)
+        return bw_error(BW_ENOMEM, "dist_exchange: no memory for %lld records", (long long)n);
     return 0;
 }
 

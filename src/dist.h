@@ -38,6 +38,9 @@
 int dist_init(int *argc, char ***argv, int *rank, int *size);
 /* 1 when MPI granted MPI_THREAD_SERIALIZED (the progress thread can run). */
 int dist_serialized(void);
+/* 1 when rank shares this rank's node (its memory: MPI_COMM_TYPE_SHARED,
+ * learnt in dist_init), itself included. */
+int dist_same_node(int rank);
 /* Stops the progress thread and ends MPI (0 or negative).  Call
  * dist_mem_destroy on every dist_mem first. */
 int dist_finalize(void);

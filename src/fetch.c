@@ -39,6 +39,7 @@ struct fetcher {
     struct ramcache *rc;
     struct fetch_remote remote;
     int has_remote;
+    uint8_t *node_read;                  /* per shard: 1 = read from its file here */
     struct fetch_stats st;
     int64_t *list, nlist, cap, cursor;   /* the prefetch list */
     struct inflight ahead[FETCH_AHEAD];
@@ -150,6 +151,7 @@ void fetcher_destroy(struct fetcher *f)
     free(f->list);
     free(f->next);
     readahead_destroy(f->ra);
+    free(f->node_read);
     free(f->ahead_of_need);
     free(f->stand);
     free(f);
@@ -158,7 +160,19 @@ void fetcher_destroy(struct fetcher *f)
 static int is_local(const struct fetcher *f, const struct store_brick *b)
 {
     return b->shard == STORE_REPLICATED || !f->has_remote ||
+           (f->node_read && f->node_read[b->shard]) ||
            f->remote.owns_shard(f->remote.ctx, b->shard);
+}
+
+int fetcher_read_shard(struct fetcher *f, int shard)
+{
+    int n = store_meta(f->s)->nshards;
+    if (shard < 0 || shard >= n)
+        return bw_error(BW_EARG, "fetch: shard %d does not exist (store has %d)", shard, n);
+    if (!f->node_read && !(f->node_read = calloc((size_t)n, 1)))
+        return bw_error(BW_ENOMEM, "fetch: no memory for %d shard marks", n);
+    f->node_read[shard] = 1;
+    return 0;
 }
 
 /* Starts Gets for the next remote bricks of the list, up to FETCH_AHEAD in

@@ -75,6 +75,12 @@ void fetcher_get_stats(const struct fetcher *f, struct fetch_stats *st);
  * tile, so that a frame whose bricks exceed --ram-mem keeps a stable part
  * of them cached for the next one. */
 void fetcher_frame_begin(struct fetcher *f);
+/* Node reads: this rank reads shard k's bricks from the shard's file (the
+ * store's reads, counted as local) rather than asking the remote side.
+ * For a shard whose owner shares this node, so that the file and its page
+ * cache are the very ones the owner's window maps (render --node-read).
+ * 0, or -BW_EARG / -BW_ENOMEM. */
+int fetcher_read_shard(struct fetcher *f, int shard);
 
 /*
  * Prefetch by coherence.  The driver predicts the bricks this rank will

@@ -106,14 +106,8 @@ int lod_level_stride(const struct oct_layout *lay, int level)
 
 static int push_node(struct lod_cut *c, const struct lod_node *n)
 {
-    if (c->n == c->cap) {
-        int64_t cap = c->cap ? 2 * c->cap : 1024;
-        struct lod_node *p = realloc(c->nodes, sizeof *p * (size_t)cap);
-        if (!p)
-            return bw_error(BW_ENOMEM, "lod: no memory for %lld nodes", (long long)cap);
-        c->nodes = p;
-        c->cap = cap;
-    }
+    if (bw_grow(&c->nodes, &c->cap, c->n + 1, sizeof *c->nodes, 1024) < 0)
+        return bw_error(BW_ENOMEM, "lod: no memory for %lld nodes", (long long)c->n + 1);
     c->nodes[c->n++] = *n;
     return 0;
 }

@@ -555,19 +555,6 @@ int renderer_tile(struct renderer *r, const struct view *v, int64_t x0, int64_t 
     return draw_list(r, v, 0, x0, y0, 1, out, st);
 }
 
-static int list_push(struct cull_list *l, int64_t id)
-{
-    if (l->n == l->cap) {
-        int64_t cap = l->cap ? 2 * l->cap : 256;
-        int64_t *p = realloc(l->ids, sizeof *p * (size_t)cap);
-        if (!p)
-            return bw_error(BW_ENOMEM, "renderer: no memory for %lld bricks", (long long)cap);
-        l->ids = p;
-        l->cap = cap;
-    }
-    l->ids[l->n++] = id;
-    return 0;
-}
 
 /* The bricks of cut c's pass that tile (x0, y0, w, h) draws, into r->list
  * and r->rect. */
@@ -595,7 +582,7 @@ static int select_pass(struct renderer *r, const struct view *v, const struct lo
             r->list.culled_empty++;
             continue;
         }
-        rc = list_push(&r->list, id);
+        rc = cull_list_push(&r->list, id);
     }
     if (rc < 0)
         return rc;
@@ -629,6 +616,6 @@ int renderer_tile_bricks(struct renderer *r, const struct view *v, const struct 
         return rc;
     out->n = 0;
     for (int64_t i = 0; i < r->list.n && rc == 0; i++)
-        rc = list_push(out, r->list.ids[i]);
+        rc = cull_list_push(out, r->list.ids[i]);
     return rc;
 }

@@ -59,6 +59,7 @@ struct args {
     int classify, jitter, preint_n;
     int prefetch;            /* --prefetch on|off */
     int readahead;           /* --readahead on|off */
+    int node_read;           /* --node-read on|off */
     enum store_scalar opacity_from;  /* colour stores: the TF's scalar */
 };
 
@@ -136,10 +137,12 @@ struct job {
     uint32_t applied;        /* commands applied (same on every rank) */
     int eof;                 /* rank 0: the control input ended */
     int fatal;               /* a notice failed in the stop hook (MPI error) */
-    char **queue;            /* rank 0: lines read, not yet handed out */
-    size_t *queue_len;
-    struct http_req **queue_req;  /* the HTTP request of each line; NULL: console */
-    int nqueue, cap_queue;
+    struct queued {          /* rank 0: lines read, not yet handed out */
+        char *line;
+        size_t len;
+        struct http_req *req;     /* the line's HTTP request; NULL: console */
+    } *queue;
+    int64_t nqueue, cap_queue;
     /* --http: the control room (rank 0) and the preview (every rank) */
     struct http_server *http;
     struct preview pv;

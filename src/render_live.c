@@ -27,31 +27,16 @@ static char keys_tag;
  * for the notice. */
 static int queue_line(struct job *j, char *line, size_t len, struct http_req *req)
 {
-    if (j->nqueue == j->cap_queue) {
-        int cap = j->cap_queue ? 2 * j->cap_queue : 16;
-        char **q = realloc(j->queue, sizeof *q * (size_t)cap);
-        size_t *ql = q ? realloc(j->queue_len, sizeof *ql * (size_t)cap) : NULL;
-        struct http_req **qr = ql ? realloc(j->queue_req, sizeof *qr * (size_t)cap) : NULL;
-        if (q)
-            j->queue = q;
-        if (ql)
-            j->queue_len = ql;
-        if (!q || !ql || !qr) {
-            free(line);
-            if (req && req != FROM_KEYS) {
-                char ans[CONTROL_ANSWER_MAX];
-                control_answer_error("no memory for a command queue", ans, sizeof ans);
-                http_answer(j->http, req, ans);
-            }
-            return bw_error(BW_ENOMEM, "control: no memory for a command queue");
+    if (bw_grow(&j->queue, &j->cap_queue, j->nqueue + 1, sizeof *j->queue, 16) < 0) {
+        free(line);
+        if (req && req != FROM_KEYS) {
+            char ans[CONTROL_ANSWER_MAX];
+            control_answer_error("no memory for a command queue", ans, sizeof ans);
+            http_answer(j->http, req, ans);
         }
-        j->queue_req = qr;
-        j->cap_queue = cap;
+        return bw_error(BW_ENOMEM, "control: no memory for a command queue");
     }
-    j->queue[j->nqueue] = line;
-    j->queue_len[j->nqueue] = len;
-    j->queue_req[j->nqueue] = req;
-    j->nqueue++;
+    j->queue[j->nqueue++] = (struct queued){line, len, req};
     return 0;
 }
 
@@ -472,7 +457,7 @@ static int sync_commands(struct job *j, int idle, int frame, int pass, int pictu
     if (j->rank == 0) {
         if (!j->eof)
             read_channel(j, idle && j->nqueue == 0 ? -1 : 0);
-        nlines = j->nqueue;
+        nlines = (int)j->nqueue;
         answers = calloc((size_t)(nlines + 1), sizeof *answers);
         size_t cap = 64;
         batch = malloc(cap);
@@ -487,17 +472,17 @@ static int sync_commands(struct job *j, int idle, int frame, int pass, int pictu
             struct control_cmd c;
             char err[CONTROL_ANSWER_MAX - 32], *enc = NULL;
             size_t elen = 0;
-            if (!j->queue[i]) {
+            if (!j->queue[i].line) {
                 snprintf(err, sizeof err, "line longer than %d bytes (%zu seen)",
-                         CONTROL_MAX_LINE, j->queue_len[i]);
+                         CONTROL_MAX_LINE, j->queue[i].len);
                 control_answer_error(err, answers[i], sizeof answers[i]);
                 continue;
             }
-            if (control_parse(j->queue[i], j->queue_len[i], &c, err, sizeof err) < 0) {
+            if (control_parse(j->queue[i].line, j->queue[i].len, &c, err, sizeof err) < 0) {
                 control_answer_error(err, answers[i], sizeof answers[i]);
                 continue;
             }
-            if (j->queue_req[i] && j->queue_req[i] != FROM_KEYS &&
+            if (j->queue[i].req && j->queue[i].req != FROM_KEYS &&
                 http_record_path(j, &c, err, sizeof err) < 0) {
                 control_cmd_free(&c);
                 control_answer_error(err, answers[i], sizeof answers[i]);
@@ -594,13 +579,13 @@ static int sync_commands(struct job *j, int idle, int frame, int pass, int pictu
                  * (a valid line's answer is an ok, or an earlier stats
                  * answer that replaced one: queue_len (size_t)-1) */
                 for (int i = 0, seen = 0; i < nlines; i++)
-                    if ((j->queue_len[i] == (size_t)-1 || !strncmp(answers[i], "{\"ok\"", 5)) &&
+                    if ((j->queue[i].len == (size_t)-1 || !strncmp(answers[i], "{\"ok\"", 5)) &&
                         seen++ == k) {
                         snprintf(answers[i], sizeof answers[i], "%s", "");
-                        if (j->queue[i]) {
-                            free(j->queue[i]);
-                            j->queue[i] = ans;   /* sent below, in its turn */
-                            j->queue_len[i] = (size_t)-1;
+                        if (j->queue[i].line) {
+                            free(j->queue[i].line);
+                            j->queue[i].line = ans;   /* sent below, in its turn */
+                            j->queue[i].len = (size_t)-1;
                             ans = NULL;
                         }
                         break;
@@ -613,16 +598,16 @@ static int sync_commands(struct job *j, int idle, int frame, int pass, int pictu
     }
     if (j->rank == 0) {
         for (int i = 0; i < nlines; i++) {
-            const char *ans = j->queue_len[i] == (size_t)-1 ? j->queue[i] : answers[i];
-            if (j->queue_req[i] == FROM_KEYS) {   /* a key: only a refusal is said */
+            const char *ans = j->queue[i].len == (size_t)-1 ? j->queue[i].line : answers[i];
+            if (j->queue[i].req == FROM_KEYS) {   /* a key: only a refusal is said */
                 if (ans && strncmp(ans, "{\"ok\"", 5))
                     bw_log("display: a key's command was refused: %s", ans);
-            } else if (j->queue_req[i]) {   /* the control room's request gets its own answer */
-                http_answer(j->http, j->queue_req[i], ans ? ans : "");
+            } else if (j->queue[i].req) {   /* the control room's request gets its own answer */
+                http_answer(j->http, j->queue[i].req, ans ? ans : "");
             }
             else if (ans && *ans)
                 control_reply(j->chan, ans);
-            free(j->queue[i]);
+            free(j->queue[i].line);
         }
         j->nqueue = 0;
     }

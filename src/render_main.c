@@ -99,9 +99,12 @@ static void usage(FILE *f)
         "                       RAM cache (next orbit or --path camera; live: the last\n"
         "                       motion extrapolated) (default on)\n"
         "  --readahead on|off   owners have the kernel read the bricks of their shards that\n"
-        "                       the frame's tiles will ask for next, exactly those, 1 GiB\n"
+        "                       the frame's tiles will ask for next, exactly those, 256 MiB\n"
         "                       ahead (posix_fadvise WILLNEED; off: the kernel's own\n"
         "                       read-around, which reads up to twice the bytes) (default on)\n"
+        "  --node-read on|off   read the shards whose owners share this node straight from\n"
+        "                       their files (the same page cache); off: by MPI_Get, as from\n"
+        "                       other nodes (default on)\n"
         "  --device N           OpenCL device index (default: $BRICKWALL_DEVICE, else 0)\n"
         "  --device-bricks M    image, buffer or auto (default auto: buffer on CPUs)\n"
         "  --device-mem SIZE    device brick cache budget (default 512M)\n"
@@ -126,7 +129,7 @@ static int parse_args(int argc, char **argv, struct args *a)
            O_MOSAIC, O_BEZELS, O_BG, O_STATS, O_LOGDIR, O_RESCALE, O_NOSKIP, O_QUIET,
            O_LOD, O_PROG, O_CLIPBOX, O_CLIPPLANE, O_CONTROL, O_MOTION, O_FBUDGET, O_PATH,
            O_HTTP, O_CLASSIFY, O_JITTER, O_WINDOW, O_DISPLAY,
-           O_HTTP_TOKEN, O_PREFETCH, O_READAHEAD, O_OPACITY_FROM, O_OPUNIT };
+           O_HTTP_TOKEN, O_PREFETCH, O_READAHEAD, O_NODE_READ, O_OPACITY_FROM, O_OPUNIT };
     static const struct option opts[] = {
         {"store", 1, 0, O_STORE}, {"wall", 1, 0, O_WALL}, {"camera", 1, 0, O_CAMERA},
         {"tf", 1, 0, O_TF}, {"out", 1, 0, O_OUT}, {"frames", 1, 0, O_FRAMES}, {"max-frames", 1, 0, O_MAXF},
@@ -145,6 +148,7 @@ static int parse_args(int argc, char **argv, struct args *a)
         {"window", 1, 0, O_WINDOW},
         {"display", 0, 0, O_DISPLAY}, {"http-token", 1, 0, O_HTTP_TOKEN},
         {"prefetch", 1, 0, O_PREFETCH}, {"readahead", 1, 0, O_READAHEAD},
+        {"node-read", 1, 0, O_NODE_READ},
         {"opacity-from", 1, 0, O_OPACITY_FROM},
         {"opacity-unit", 1, 0, O_OPUNIT},
         {"help", 0, 0, 'h'}, {0, 0, 0, 0}};
@@ -165,6 +169,7 @@ static int parse_args(int argc, char **argv, struct args *a)
     a->empty_skip = 1;
     a->prefetch = 1;
     a->readahead = 1;   /* half the disk bytes, 1.5x faster: perf/RESULTS.md, out of core */
+    a->node_read = 1;   /* no Gets' page pinning, no faults: perf/RESULTS.md, node reads */
     int c;
     double v;
     opterr = 0;
@@ -294,6 +299,11 @@ static int parse_args(int argc, char **argv, struct args *a)
             if (strcmp(optarg, "on") && strcmp(optarg, "off"))
                 return bw_error(BW_EARG, "--readahead: bad value '%s' (on or off)", optarg);
             a->readahead = !strcmp(optarg, "on");
+            break;
+        case O_NODE_READ:
+            if (strcmp(optarg, "on") && strcmp(optarg, "off"))
+                return bw_error(BW_EARG, "--node-read: bad value '%s' (on or off)", optarg);
+            a->node_read = !strcmp(optarg, "on");
             break;
         case O_OPACITY_FROM:
             if (store_scalar_parse(optarg, &a->opacity_from) < 0)
@@ -434,7 +444,7 @@ static int open_job(struct job *j)
     const struct store_meta *m = store_meta(j->s);
     for (int k = 0; k < m->nshards; k++) {
         char p[4096];
-        shard_path(p, sizeof p, a->shard_dir, a->store, j->rank, k);
+        shard_path(p, sizeof p, a->shard_dir, a->store, dist_shard_owner(k, j->size), k);
         if ((rc = store_set_shard_path(j->s, k, p)) < 0)
             return rc;
         if (dist_shard_owner(k, j->size) == j->rank && (rc = store_open_shard(j->s, k)) < 0)
@@ -467,6 +477,27 @@ static void log_prefetch(void *ctx, int64_t id)
     fprintf(j->pf_log, "P %d %lld\n", j->pf_epoch, (long long)id);
 }
 
+/* --node-read: the shards whose owners share this node are read from their
+ * files here (fetcher_read_shard).  A file this rank cannot open is left
+ * to MPI_Get, and said once. */
+static int node_reads(struct job *j)
+{
+    for (int k = 0; k < store_meta(j->s)->nshards; k++) {
+        int owner = dist_shard_owner(k, j->size), rc;
+        if (owner == j->rank || !dist_same_node(owner))
+            continue;
+        if ((rc = store_open_shard(j->s, k)) == -BW_ENOMEM)
+            return rc;
+        if (rc < 0) {
+            bw_log("shard %d: read from rank %d by MPI_Get: %s", k, owner, bw_errmsg());
+            bw_errclear();
+        } else if ((rc = fetcher_read_shard(j->fetch, k)) < 0) {
+            return rc;
+        }
+    }
+    return 0;
+}
+
 static int setup_render(struct job *j)
 {
     const struct args *a = &j->a;
@@ -480,6 +511,9 @@ static int setup_render(struct job *j)
     }
     if (!(j->fetch = fetcher_create(j->s, a->ram_mem, have_remote ? &remote : NULL)))
         return -1;
+    int rc;
+    if (have_remote && a->node_read && (rc = node_reads(j)) < 0)
+        return rc;
     /* prefetch: one predicted brick between brick launches */
     fetcher_set_prefetch_per_poll(j->fetch, a->prefetch ? 1 : 0);
     /* BRICKWALL_PREFETCH_LOG=PATH, a trace for tests/prefetch_cancel.sh:
@@ -1028,11 +1062,9 @@ static void close_job(struct job *j)
     path_record_discard(j->rec);
     http_close(j->http);
     control_close(j->chan);
-    for (int i = 0; i < j->nqueue; i++)
-        free(j->queue[i]);
+    for (int64_t i = 0; i < j->nqueue; i++)
+        free(j->queue[i].line);
     free(j->queue);
-    free(j->queue_len);
-    free(j->queue_req);
     free(j->pv_img);
     free(j->pv_block);
     scene_free(&j->sc);

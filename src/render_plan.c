@@ -61,14 +61,8 @@ static int add_hint(struct job *j, int64_t id, double k)
     const struct store_brick *b = store_brick(j->s, id);
     if (!b || b->shard < 0 || renderer_has(j->r, id) || fetcher_has(j->fetch, id))
         return 0;
-    if (j->nhint == j->hint_cap) {
-        int64_t cap = j->hint_cap ? 2 * j->hint_cap : 1024;
-        struct hint *h = realloc(j->hint, sizeof *h * (size_t)cap);
-        if (!h)
-            return bw_error(BW_ENOMEM, "no memory to plan readahead");
-        j->hint = h;
-        j->hint_cap = cap;
-    }
+    if (bw_grow(&j->hint, &j->hint_cap, j->nhint + 1, sizeof *j->hint, 1024) < 0)
+        return bw_error(BW_ENOMEM, "no memory to plan readahead");
     int32_t dest = (int32_t)dist_shard_owner(b->shard, j->size);
     j->hint[j->nhint++] = (struct hint){id, (float)k, dest};
     return 0;
@@ -144,37 +138,16 @@ int job_plan_readahead(struct job *j, const struct view *v, const struct lod_cut
     j->hrecv = recv;
     if (err < 0 || rc < 0)
         return err < 0 ? err : rc;
-    if (n > j->ra_cap) {
-        int64_t *ids = realloc(j->ra_ids, sizeof *ids * (size_t)n);
-        if (ids)
-            j->ra_ids = ids;
-        float *pos = ids ? realloc(j->ra_pos, sizeof *pos * (size_t)n) : NULL;
-        if (!pos)
-            return bw_error(BW_ENOMEM, "no memory to plan readahead");
-        j->ra_pos = pos;
-        j->ra_cap = n;
-    }
+    /* the two arrays share ra_cap, raised only once both have grown */
+    int64_t pos_cap = j->ra_cap;
+    if (bw_grow(&j->ra_pos, &pos_cap, n, sizeof *j->ra_pos, 1024) < 0 ||
+        bw_grow(&j->ra_ids, &j->ra_cap, n, sizeof *j->ra_ids, 1024) < 0)
+        return bw_error(BW_ENOMEM, "no memory to plan readahead");
     for (int64_t i = 0; i < n; i++) {
         j->ra_ids[i] = j->hrecv[i].id;
         j->ra_pos[i] = j->hrecv[i].pos;
     }
     return fetcher_readahead(j->fetch, j->ra_ids, j->ra_pos, n, own);
-}
-
-/* Appends b's bricks to a.  0 or -BW_ENOMEM. */
-static int pred_append(struct cull_list *a, const struct cull_list *b)
-{
-    if (a->n + b->n > a->cap) {
-        int64_t cap = 2 * (a->n + b->n);
-        int64_t *p = realloc(a->ids, sizeof *p * (size_t)cap);
-        if (!p)
-            return bw_error(BW_ENOMEM, "no memory to predict %lld bricks", (long long)cap);
-        a->ids = p;
-        a->cap = cap;
-    }
-    memcpy(a->ids + a->n, b->ids, sizeof *b->ids * (size_t)b->n);
-    a->n += b->n;
-    return 0;
 }
 
 /* Prefetch by coherence: hands the fetcher the bricks this rank's tiles
@@ -206,7 +179,7 @@ int job_predict(struct job *j, const struct view *next, double lod_error)
             continue;
         if ((rc = tile_bricks(j, t, next, c, pass)) < 0)
             return rc;
-        if ((rc = pred_append(&j->pred, &j->tile_next)) < 0)
+        if ((rc = cull_list_append(&j->pred, &j->tile_next)) < 0)
             return rc;
     }
     j->pred_view = *next;

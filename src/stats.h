@@ -49,7 +49,7 @@
     X(REMOTE_BYTES, remote_bytes, I64, SUM, STATS_FMT_I64, "bytes of those Gets")           \
     X(REMOTE_S, remote_s, F64, SUM, "%.6f", "seconds spent in those Gets")                  \
     X(DISK_READS, disk_reads, I64, SUM, STATS_FMT_I64,                                      \
-      "bricks read from this rank's own shards or the coarse part")                         \
+      "bricks read from shard files by this rank: its own, its node's (--node-read), the coarse part") \
     X(DISK_BYTES, disk_bytes, I64, SUM, STATS_FMT_I64, "bytes of those reads")              \
     X(DISK_S, disk_s, F64, SUM, "%.6f", "seconds spent in those reads")                     \
     X(CULL_S, cull_s, F64, SUM, "%.6f", "seconds culling the octree")                       \

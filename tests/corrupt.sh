@@ -24,7 +24,10 @@ CAM=orbit:azimuth=30,elevation=20
 FRAMES=2
 R="$BUILD/brickwall-render --wall $WALL --camera $CAM --tf rainbow --frames $FRAMES --quiet"
 render1() { timeout 120 $R "$@"; }
-render3() { timeout 180 sh tools/mpirun.sh 3 $R "$@"; }
+# 3 ranks on one machine: each rank reads the others' shards by MPI_Get
+# (render3) or from their files (render3n, --node-read's default)
+render3() { timeout 180 sh tools/mpirun.sh 3 $R --node-read off "$@"; }
+render3n() { timeout 180 sh tools/mpirun.sh 3 $R --node-read on "$@"; }
 SEED=${BRICKWALL_SEED:-$(date +%s)}
 echo "seed $SEED (BRICKWALL_SEED=$SEED repeats this run)"
 
@@ -53,23 +56,25 @@ reported() {
 }
 # check_log NAME LOG STATS NP: the log holds report lines and nothing else,
 # each naming its brick's file, offset and index CRC, once per rank and
-# brick (with 3 ranks a Get only for a shard the rank does not own), and
-# corrupt_bricks counts them.  Writes LOG.ids ("id standin", unique).
+# brick (with 3 ranks a Get only for a shard the rank does not own; NP 3n,
+# node reads: never a Get), and corrupt_bricks counts them.  Writes LOG.ids
+# ("id standin", unique).
 check_log() {
-  name=$1 log=$2 stats=$3 np=$4
+  name=$1 log=$2 stats=$3 np=${4%n} nr=0
+  [ "$4" = "${np}n" ] && nr=1
   reported "$log" > "$log.rep"
   n=$(wc -l < "$log.rep")
   other=$(grep -vc 'corrupt brick' "$log")
   dup=$(awk '{print $1, $2}' "$log.rep" | uniq -d | wc -l)
   awk '{print $2, $3}' "$log.rep" | sort -n -u > "$log.ids"
-  badline=$(awk -v np="$np" 'NR == FNR { if (FNR > 1) { sh[$1] = $6; off[$1] = $7; crc[$1] = $9; f[$1] = $12 }; next }
+  badline=$(awk -v np="$np" -v nr="$nr" 'NR == FNR { if (FNR > 1) { sh[$1] = $6; off[$1] = $7; crc[$1] = $9; f[$1] = $12 }; next }
     /corrupt brick/ {
       rank = $2; sub(/\]/, "", rank)
       id = $5; want = f[id] " offset " off[id] ": expected CRC " crc[id] ", got 0x"
       via = index($0, "(MPI Get)") ? "get" : index($0, "(local read)") ? "read" : "?"
       if (index($0, want) == 0 || via == "?" ||
           (np == 1 && via == "get") ||
-          (np > 1 && sh[id] >= 0 && (via == "get") != (sh[id] % np != rank))) { print; exit }
+          (np > 1 && sh[id] >= 0 && (via == "get") != (!nr && sh[id] % np != rank))) { print; exit }
     }' "$T/c.bricks" "$log")
   sum=$(corrupt_sum "$stats")
   if [ "$n" -eq 0 ]; then
@@ -122,7 +127,7 @@ fi
 # ---- fixed finest level, every brick drawn: the exact set of lines
 $C expect "$T/c.bricks" "$T/summary" "$T/damaged" 3 > "$T/expect3"
 awk 'NR == FNR { lv[$1] = $2; next } lv[$1] == 3' "$T/c.bricks" "$T/expect3" > "$T/drawn3"
-for np in 1 3; do
+for np in 1 3 3n; do
   out=$T/f$np
   if render$np --store "$T/c" --level 3 --no-empty-skip --out "$out" --stats "$out.csv" \
        > /dev/null 2> "$out.log"; then
@@ -138,7 +143,8 @@ for np in 1 3; do
   fi
 done
 pixels "level 3 pixels" "$T/f1" "$T/ref3" "$T/drawn3"
-same_tiles "$T/f1" "$T/f3" && ok "level 3: 3 ranks draw what 1 draws" || bad "level 3: 3 ranks differ from 1"
+same_tiles "$T/f1" "$T/f3" && same_tiles "$T/f1" "$T/f3n" && ok "level 3: 3 ranks draw what 1 draws, by Gets and by node reads" ||
+  bad "level 3: 3 ranks differ from 1"
 
 # ---- level of detail (the default): whatever the cut meets
 for np in 1 3; do

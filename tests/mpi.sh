@@ -1,8 +1,9 @@
 #!/bin/sh
 # tests/mpi.sh - the distributed renderer: decomposition never changes the
-# picture (1-4 ranks, 1/3/8 shards, shared memory and TCP only), Gets to a
-# busy owner complete, budgets hold, serving leaves the owner's caches alone,
-# and bad input stops every rank with one message.  Every mpirun runs under
+# picture (1-4 ranks, 1/3/8 shards, shared memory and TCP only, bricks of
+# other ranks' shards read from the files on this node or by MPI_Get), Gets
+# to a busy owner complete, budgets hold, serving leaves the owner's caches
+# alone, and bad input stops every rank with one message.  Every mpirun runs under
 # a timeout, so a hang is a failure, not a stuck suite.
 BUILD=${BUILD:-build}
 T=$(mktemp -d /tmp/bw_mpi_XXXXXX)
@@ -28,27 +29,38 @@ cmp_dirs() {  # A B: every tile of A byte-identical in B
   for f in "$1"/*.png; do cmp -s "$f" "$2/$(basename "$f")" || return 1; done
   return 0
 }
+# All ranks share this machine, so by default (--node-read on) they read
+# each other's shards from the files; --node-read off sends those reads
+# through MPI_Get, as between nodes -- over TCP always.
 for transport in shm tcp; do
   for np in 1 2 3 4; do
     for s in 1 3 8; do
-      [ $transport = tcp ] && [ $s != 3 ] && continue
-      out="$T/o_${transport}_${np}_$s"
-      if BRICKWALL_TRANSPORT=$transport run $np $R --store "$T/s$s" --out "$out" > "$out.log" 2>&1 && same "$out"; then
-        ok "$transport np=$np shards=$s identical"
-      else
-        bad "$transport np=$np shards=$s"; tail -5 "$out.log"
-      fi
+      for nr in on off; do
+        [ $transport = tcp ] && { [ $s != 3 ] || [ $nr = on ]; } && continue
+        [ $np = 1 ] && [ $nr = off ] && continue
+        out="$T/o_${transport}_${np}_${s}_$nr"
+        if BRICKWALL_TRANSPORT=$transport run $np $R --store "$T/s$s" --node-read $nr --out "$out" > "$out.log" 2>&1 && same "$out"; then
+          ok "$transport np=$np shards=$s node-read $nr identical"
+        else
+          bad "$transport np=$np shards=$s node-read $nr"; tail -5 "$out.log"
+        fi
+      done
     done
   done
 done
+
 
 # Shards on each node's local disk: rank r keeps its shards in its own
 # directory (--shard-dir with %r); the index and coarse part stay shared.
 mkdir -p "$T/local/0" "$T/local/1" "$T/local/2" "$T/idx"
 cp "$T/s8/index.bwi" "$T/s8/coarse.bwd" "$T/idx/"
 for k in 0 1 2 3 4 5 6 7; do cp "$T/s8/shard-000$k.bwd" "$T/local/$((k % 3))/"; done
-if run 3 $R --store "$T/idx" --shard-dir "$T/local/%r" --out "$T/local_out" > "$T/local.log" 2>&1 && same "$T/local_out"; then
-  ok "--shard-dir per rank (%r): identical"
+# With node reads a rank finds another's shard under that rank's %r: no
+# Get, no fallback line on stderr.
+if run 3 $R --store "$T/idx" --shard-dir "$T/local/%r" --stats "$T/local.csv" --out "$T/local_out" > "$T/local.log" 2>&1 &&
+   same "$T/local_out" && [ ! -s "$T/local.log" ] &&
+   [ "$(sh tools/csvcol.sh "$T/local.csv" remote_gets | awk '{g += $1} END {print g + 0}')" = 0 ]; then
+  ok "--shard-dir per rank (%r): identical, every shard read from its owner's directory"
 else
   bad "--shard-dir per rank"; tail -5 "$T/local.log"
 fi
@@ -121,10 +133,11 @@ fi
 # its shards in the same frames (small caches, so bricks move both ways).
 # Each rank's RAM cache counts only what its own renderer asked for: one
 # lookup per device miss, ram_hits + ram_misses = dev_misses, whatever it
-# served; and the ranks did serve each other (remote Gets), pictures equal.
+# served; and the ranks did serve each other (remote Gets: --node-read off),
+# pictures equal.
 "$BUILD/brickwall-prep" --synthetic demo:64 --brick 16 --shards 3 --replicated 0 -o "$T/sv" --quiet >/dev/null
 $R --store "$T/sv" --out "$T/serve1" --lod-error 0 > /dev/null 2>&1 || bad "serve store on one rank"
-if run 3 $R --store "$T/sv" --out "$T/serve" --stats "$T/serve.csv" --ram-mem 2M --device-mem 1M --lod-error 0 \
+if run 3 $R --store "$T/sv" --node-read off --out "$T/serve" --stats "$T/serve.csv" --ram-mem 2M --device-mem 1M --lod-error 0 \
      > "$T/serve.log" 2>&1 && cmp_dirs "$T/serve1" "$T/serve"; then
   chk=$(sh tools/csvcol.sh "$T/serve.csv" rank tiles dev_misses ram_hits ram_misses remote_gets |
         awk -F, '{ if ($2 > 0) r[$1] = 1; if ($4 + $5 != $3) bad++; g += $6 }
@@ -135,6 +148,26 @@ if run 3 $R --store "$T/sv" --out "$T/serve" --stats "$T/serve.csv" --ram-mem 2M
     bad "render+serve: ranks drawing $1, rows with foreign cache traffic $2, Gets $3"
 else
   bad "3 ranks render and serve"; tail -5 "$T/serve.log"
+fi
+
+# Where each fetched byte came from (the serve store, no replicated levels,
+# the finest level): with node reads no Get at all, every brick read from a
+# file (disk_bytes); without, Gets for the other ranks' shards.  Both fetch
+# the same bricks in all, and say nothing on stderr.
+for nr in on off; do
+  run 3 $R --store "$T/sv" --lod-error 0 --node-read $nr --stats "$T/src_$nr.csv" --out "$T/src_$nr" > "$T/src_$nr.log" 2>&1 ||
+    bad "3 ranks, node-read $nr"
+  set -- $(sh tools/csvcol.sh "$T/src_$nr.csv" disk_bytes remote_bytes remote_gets |
+           awk -F, '{d += $1; r += $2; g += $3} END {print d + 0, r + 0, g + 0}')
+  eval "disk_$nr=$1 remote_$nr=$2 gets_$nr=$3"
+done
+if [ "$remote_on" = 0 ] && [ "$gets_on" = 0 ] && [ "$remote_off" -gt 0 ] &&
+   [ $((disk_on)) -eq $((disk_off + remote_off)) ] && [ ! -s "$T/src_on.log" ] &&
+   cmp_dirs "$T/src_on" "$T/src_off"; then
+  ok "node reads: 0 Gets, $disk_on bytes from the files; off: $gets_off Gets of $remote_off bytes + $disk_off from the files; same tiles"
+else
+  bad "node reads: on disk $disk_on remote $remote_on gets $gets_on; off disk $disk_off remote $remote_off"
+  head -3 "$T/src_on.log"
 fi
 
 # Bad input: every rank stops before rendering with one clear message, the

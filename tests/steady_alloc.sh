@@ -5,7 +5,7 @@
 # Run under $BUILD/tests/malloc_count.so (tests/lib/malloc_count.c), an
 # orbit over a 128^3 store of 64 KiB bricks through caches far smaller than
 # a frame's bricks (so both evict every frame), on 1 rank and on 2 (half the
-# bricks come by MPI_Get), 4 and then 12 frames: the brickwall code's
+# bricks come by MPI_Get: --node-read off), 4 and then 12 frames: the brickwall code's
 # allocations of 64 KiB or more ("ours_big") must be the same in both runs,
 # and its allocations of any size may grow by at most a few a frame (a PNG
 # row per tile written, rank 0's stats gathering, the prefetch and
@@ -27,10 +27,10 @@ field() { awk -v k="$2" '$1 == k { print $2 }' "$1"; }
 for np in 1 2; do
   for n in 4 12; do
     rm -rf "$T/c${np}_$n".*
-    if [ "$np" = 1 ]; then L=""; else L="sh tools/mpirun.sh 2"; fi
+    if [ "$np" = 1 ]; then L="" NRD=""; else L="sh tools/mpirun.sh 2" NRD="--node-read off"; fi
     MALLOC_COUNT_OUT=$T/c${np}_$n $L env LD_PRELOAD="$SO" MALLOC_COUNT_OUT="$T/c${np}_$n" \
       "$BUILD/brickwall-render" --store "$T/s" --wall "$T/wall.json" --camera orbit:elevation=20 \
-      --tf rainbow --frames 100 --max-frames $n --lod-error 0 --ram-mem 1M --device-mem 1M \
+      --tf rainbow --frames 100 --max-frames $n --lod-error 0 --ram-mem 1M --device-mem 1M $NRD \
       --out "$T/o" --stats "$T/st${np}_$n.csv" --quiet > "$T/log" 2>&1 || bad "$np rank(s), $n frames: $(tail -n 2 "$T/log")"
   done
   # the ranks' files, in pid order, paired across the two runs

@@ -577,7 +577,7 @@ static int sync_commands(struct job *j, int idle, int frame, int pass, int pictu
             if (rc == 0 && j->rank == 0) {
                 /* the stats answer replaces the ok of the k-th valid line
                  * (a valid line's answer is an ok, or an earlier stats
-                 * answer that replaced one: queue_len (size_t)-1) */
+                 * answer that replaced one: len (size_t)-1) */
                 for (int i = 0, seen = 0; i < nlines; i++)
                     if ((j->queue[i].len == (size_t)-1 || !strncmp(answers[i], "{\"ok\"", 5)) &&
                         seen++ == k) {

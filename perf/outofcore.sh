@@ -32,9 +32,10 @@
 #   RAM hits / what missed the device),disk_mb_s (fetched bytes, prefetch
 #   included, per second of frame),dd_mb_s (B_dd, the median of the
 #   level's three samples),model_disk_s (the
-#   disk-bound model: the frame's disk + remote bytes / B_dd, every byte
-#   from the disk),model_s (the cost model of perf/model.sh, extended
-#   form, fed with this frame's bytes: disk + remote bytes / B_src +
+#   disk-bound model: the frame's bytes from the disk, disk + remote -
+#   page_hit_bytes, / B_dd),model_s (the cost model of perf/model.sh,
+#   extended form, fed with this frame's bytes: those from the disk / B_src
+#   + page_hit_bytes / the warm Get rate (a copy from memory) +
 #   the slowest rank's upload_s + the slowest rank's kernel_s; B_src = B_dd
 #   when the level's bytes exceed the page cache (the memory not used at
 #   the start), else the warm MPI Get rate of perf/results/model_rates.csv;
@@ -46,15 +47,27 @@
 #   brick-sized pieces at random places, hinted ahead the way readahead
 #   hints them: perf/scatter_read.py, OOC_DD_MB MiB from each shard, the 4
 #   at once, cold),measured_over_scatter_model (frame_s over the frame's
-#   disk + remote bytes / B_sc),frames_note,machine,dd_min_mb_s,
+#   bytes from the disk / B_sc),frames_note,machine,dd_min_mb_s,
 #   dd_max_mb_s (the lowest and highest of B_dd's three samples),
 #   dd_same_mb_s (B_same: the issue's "dd of the same size", the median of
 #   three: the 4 shards at once, each as many MiB as a steady frame of the
 #   level reads over 4, the second of two passes from a dropped page cache,
 #   so the page cache is full as in a steady frame; same_rates below),
 #   dd_same_first_mb_s (the first passes' median),dd_same_min_mb_s,
-#   dd_same_max_mb_s,model_same_s (disk + remote bytes / B_same),
-#   measured_over_same_dd
+#   dd_same_max_mb_s,model_same_s (bytes from the disk / B_same),
+#   measured_over_same_dd,page_hit_bytes (of disk_bytes: read from pages
+#   the page-cache budget kept, --page-mem; the disk-bound models and the
+#   cost model leave these bytes out of the disk's share),from_disk_bytes
+#   (disk + remote - page_hit_bytes: what the models charge the disk),
+#   model_all_disk_s (disk + remote bytes / B_dd: every byte from the disk,
+#   as model_disk_s was before --page-mem),run_device_read_bytes (the
+#   store's block device's bytes read during the whole run, from
+#   /sys/class/block/DEV/stat, to check from_disk_bytes against; every row
+#   of the run repeats it),run_from_disk_bytes (from_disk_bytes summed
+#   over the run's frames)
+#
+# Mode on runs the defaults (prefetch, readahead, --page-mem auto); mode
+# off turns the three off.
 # A summary per level and mode goes to stdout: steady frames (frame 1 on)
 # median, against the issue's 2.44 s at level 5 and against the disk-bound
 # model at level 6, with B_dd's range, and against B_same.
@@ -105,6 +118,14 @@ if [ "$store" = "$WORK/store" ]; then
 fi
 
 drop() { for f in "$store"/shard-*.bwd; do dd if="$f" iflag=nocache count=0 status=none; done; }
+
+# bytes read so far from the block device that holds the store (sectors of
+# 512 bytes, the third field of /sys/class/block/DEV/stat); 0 when unknown
+BLOCKDEV=$(df --output=source "$store" 2>/dev/null | tail -1)
+dev_read() {
+  f=/sys/class/block/$(basename "${BLOCKDEV:-none}")/stat
+  [ -r "$f" ] && awk '{printf "%.0f\n", $3 * 512}' "$f" || echo 0
+}
 
 # read_shards MIB: the 4 shards at once (one dd each, as the 4 owners
 # read), MIB MiB from each in 16 MiB blocks, from wherever the page cache
@@ -190,7 +211,7 @@ AVAIL=$(awk '/^MemAvailable:/ {printf "%.0f", $2 * 1024}' /proc/meminfo)
 printf '{"tiles": [2, 2], "tile_px": [512, 384], "mullion_px": [8, 8]}\n' > "$WORK/wall.json"
 WALL=2x2
 [ "$QUICK" = 1 ] && WALL=$WORK/wall.json
-echo "level,mode,frame,frame_s,kernel_s,bricks_drawn,device_hit_bytes,ram_hit_bytes,fetched_bytes,remote_bytes,disk_bytes,prefetch_bytes,prefetch_used_bytes,readahead_bytes,dev_hit_rate,ram_hit_rate,disk_mb_s,dd_mb_s,model_disk_s,model_s,measured_over_model,measured_over_disk_model,scatter_mb_s,measured_over_scatter_model,frames_note,machine,dd_min_mb_s,dd_max_mb_s,dd_same_mb_s,dd_same_first_mb_s,dd_same_min_mb_s,dd_same_max_mb_s,model_same_s,measured_over_same_dd" > "$out"
+echo "level,mode,frame,frame_s,kernel_s,bricks_drawn,device_hit_bytes,ram_hit_bytes,fetched_bytes,remote_bytes,disk_bytes,prefetch_bytes,prefetch_used_bytes,readahead_bytes,dev_hit_rate,ram_hit_rate,disk_mb_s,dd_mb_s,model_disk_s,model_s,measured_over_model,measured_over_disk_model,scatter_mb_s,measured_over_scatter_model,frames_note,machine,dd_min_mb_s,dd_max_mb_s,dd_same_mb_s,dd_same_first_mb_s,dd_same_min_mb_s,dd_same_max_mb_s,model_same_s,measured_over_same_dd,page_hit_bytes,from_disk_bytes,model_all_disk_s,run_device_read_bytes,run_from_disk_bytes" > "$out"
 
 for L in $LEVELS; do
   DDS=""; SCS=""; SAMES=""; SAME0S=""
@@ -200,16 +221,19 @@ for L in $LEVELS; do
     [ "$L" = 6 ] && n=$FRAMES6
     [ "$mode" = off ] && [ "$OFF_FRAMES" -lt "$n" ] && n=$OFF_FRAMES
     note="$n of 10 frames"
-    opts="--prefetch on --readahead on"
-    [ "$mode" = off ] && opts="--prefetch off --readahead off"
+    opts="--prefetch on --readahead on --page-mem ${OOC_PAGE_MEM:-auto}"
+    [ "$mode" = off ] && opts="--prefetch off --readahead off --page-mem off"
     st=$WORK/o_$L$mode.csv
     drop
     t1=$(date +%s)
+    r0=$(dev_read)
     sh tools/mpirun.sh $NP "$BUILD/brickwall-render" --store "$store" --wall "$WALL" --tf rainbow \
       --level "$L" --frames 36 --max-frames "$n" --ram-mem $RAM --device-mem $DEV $opts \
       --out "$WORK/o_img" --stats "$st" --quiet > "$WORK/o_log" 2>&1 ||
       { tail -5 "$WORK/o_log" >&2; exit 1; }
     echo "outofcore: level $L, $mode: $n frames in $(( $(date +%s) - t1 )) s" >&2
+    r1=$(dev_read)
+    eval "DEVREAD_$L$mode=$(( r1 - r0 ))"
     rm -rf "$WORK/o_img"
     sample_disk
     [ "$mode" = on ] && FMIB=$(frame_mib "$st")
@@ -227,33 +251,40 @@ for L in $LEVELS; do
     [ "$mode" = off ] && [ "$OFF_FRAMES" -lt "$n" ] && n=$OFF_FRAMES
     note="$n of 10 frames"
     st=$WORK/o_$L$mode.csv
+    eval "devread=\$DEVREAD_$L$mode"
     sh tools/csvcol.sh "$st" frame frame_s kernel_s bricks_drawn device_hit_bytes ram_hit_bytes \
-      disk_bytes remote_bytes prefetch_bytes prefetch_used_bytes readahead_bytes upload_s |
+      disk_bytes remote_bytes prefetch_bytes prefetch_used_bytes readahead_bytes upload_s \
+      page_hit_bytes |
     awk -F, -v L="$L" -v mode="$mode" -v dd="$DD" -v sc="$SC" -v get="$GET" -v avail="$AVAIL" \
+        -v devread="$devread" \
         -v note="$note" -v mach="$M" -v np="$NP" -v ddlo="$DDLO" -v ddhi="$DDHI" \
         -v same="$SAME" -v same0="$SAME0" -v samelo="$SAMELO" -v samehi="$SAMEHI" '
       { f = $1; if ($2 > fs[f]) fs[f] = $2; if ($3 > ks[f]) ks[f] = $3; bd[f] += $4; dh[f] += $5
         rh[f] += $6; db[f] += $7; rb[f] += $8; pb[f] += $9; pu[f] += $10; ra[f] += $11
-        if ($12 > us[f]) us[f] = $12; if (f > maxf) maxf = f }
+        if ($12 > us[f]) us[f] = $12; ph[f] += $13; if (f > maxf) maxf = f }
       END {
+        for (f = 0; f <= maxf; f++)
+          runio += db[f] + rb[f] - ph[f]
         for (f = 0; f <= maxf; f++) {
           fetched = db[f] + rb[f] - pb[f]; all = dh[f] + rh[f] + fetched
           devr = all > 0 ? dh[f] / all : 0; ramr = (rh[f] + fetched) > 0 ? rh[f] / (rh[f] + fetched) : 0
-          io = db[f] + rb[f]
+          # io: the bytes the disk serves (pages the budget kept are memory)
+          all_io = db[f] + rb[f]; io = all_io - ph[f]
           # the bricks of a frame (frame 0 reads them all, cold) beyond the page cache: the disk
           src = (db[0] + rb[0] > avail) ? dd : get
           mdisk = io / (dd * 1e6)
-          model = io / (src * 1e6) + us[f] + ks[f]
-          rate = fs[f] > 0 ? io / fs[f] / 1e6 : 0
+          mall = all_io / (dd * 1e6)
+          model = io / (src * 1e6) + ph[f] / (get * 1e6) + us[f] + ks[f]
+          rate = fs[f] > 0 ? all_io / fs[f] / 1e6 : 0
           om = model > 0 ? fs[f] / model : 0
           od = mdisk > 0 ? fs[f] / mdisk : 0
           osc = io > 0 && sc > 0 ? fs[f] / (io / (sc * 1e6)) : 0
           msame = io / (same * 1e6)
           osame = msame > 0 ? fs[f] / msame : 0
-          printf "%s,%s,%d,%.3f,%.3f,%d,%.0f,%.0f,%.0f,%.0f,%.0f,%.0f,%.0f,%.0f,%.3f,%.3f,%.1f,%s,%.3f,%.3f,%.3f,%.3f,%s,%.3f,%s,%s,%s,%s,%s,%s,%s,%s,%.3f,%.3f\n",
+          printf "%s,%s,%d,%.3f,%.3f,%d,%.0f,%.0f,%.0f,%.0f,%.0f,%.0f,%.0f,%.0f,%.3f,%.3f,%.1f,%s,%.3f,%.3f,%.3f,%.3f,%s,%.3f,%s,%s,%s,%s,%s,%s,%s,%s,%.3f,%.3f,%.0f,%.0f,%.3f,%s,%.0f\n",
             L, mode, f, fs[f], ks[f], bd[f], dh[f], rh[f], fetched, rb[f], db[f], pb[f], pu[f], ra[f],
             devr, ramr, rate, dd, mdisk, model, om, od, sc, osc, note, mach, ddlo, ddhi,
-            same, same0, samelo, samehi, msame, osame
+            same, same0, samelo, samehi, msame, osame, ph[f], io, mall, devread, runio
         }
       }' >> "$out"
   done

@@ -16,6 +16,7 @@
 #include "fetch.h"
 #include "crc32c.h"
 #include "ramcache.h"
+#include "pagekeep.h"
 #include "readahead.h"
 
 #include <stdio.h>
@@ -61,6 +62,7 @@ struct fetcher {
     struct readahead *ra;
     int ra_on;
     int fail_rc;                         /* last acquire failure not a damage */
+    struct pagekeep *pk;                 /* --page-mem's ledger; NULL: off */
 };
 
 static const void *acquire(void *ctx, int64_t id);
@@ -151,6 +153,7 @@ void fetcher_destroy(struct fetcher *f)
     free(f->list);
     free(f->next);
     readahead_destroy(f->ra);
+    pagekeep_destroy(f->pk);
     free(f->node_read);
     free(f->ahead_of_need);
     free(f->stand);
@@ -301,6 +304,21 @@ static void *take_inflight(struct fetcher *f, int64_t id)
     return NULL;
 }
 
+/* Reads local brick id into p (started at t0) and counts it; a sharded
+ * brick read intact then has the page-cache ledger's turn (pagekeep.h). */
+static int read_local(struct fetcher *f, int64_t id, const struct store_brick *b, void *p,
+                      double t0)
+{
+    int rc = store_read_brick(f->s, id, p, (size_t)b->size);
+    f->st.local_reads++;
+    f->st.local_bytes += b->size;
+    f->st.local_s += bw_now() - t0;
+    if (rc == 0 && f->pk && b->shard != STORE_REPLICATED &&
+        pagekeep_read(f->pk, id, (size_t)b->size))
+        f->st.page_hit_bytes += b->size;
+    return rc;
+}
+
 static const void *acquire(void *ctx, int64_t id)
 {
     struct fetcher *f = ctx;
@@ -355,10 +373,7 @@ static const void *acquire(void *ctx, int64_t id)
     double t0 = bw_now();
     int rc;
     if (is_local(f, b)) {
-        rc = store_read_brick(f->s, id, p, (size_t)b->size);
-        f->st.local_reads++;
-        f->st.local_bytes += b->size;
-        f->st.local_s += bw_now() - t0;
+        rc = read_local(f, id, b, p, t0);
     } else {
         int h = f->nlost + f->nahead < FETCH_LOST
                     ? f->remote.start(f->remote.ctx, id, p, (size_t)b->size)
@@ -499,10 +514,7 @@ static int prefetch_one(struct fetcher *f, int64_t id, const struct store_brick 
     double t0 = bw_now();
     int rc;
     if (local) {
-        rc = store_read_brick(f->s, id, p, (size_t)b->size);
-        f->st.local_reads++;
-        f->st.local_bytes += b->size;
-        f->st.local_s += bw_now() - t0;
+        rc = read_local(f, id, b, p, t0);
     } else {
         int h = f->remote.start(f->remote.ctx, id, p, (size_t)b->size);
         rc = h < 0 ? h : f->remote.wait(f->remote.ctx, h);
@@ -573,4 +585,21 @@ void fetcher_frame_begin(struct fetcher *f)
     f->evicted_before = f->evicted_now;
     f->evicted_now = 0;
     ramcache_frame_begin(f->rc);
+    if (f->pk)
+        pagekeep_frame_begin(f->pk);
+}
+
+static void drop_pages(void *ctx, int64_t id)
+{
+    struct fetcher *f = ctx;
+    store_drop_brick(f->s, id);
+}
+
+int fetcher_set_page_budget(struct fetcher *f, size_t budget)
+{
+    pagekeep_destroy(f->pk);
+    f->pk = NULL;
+    if (budget && !(f->pk = pagekeep_create(store_layout(f->s)->nbricks, budget, drop_pages, f)))
+        return -BW_ENOMEM;
+    return 0;
 }

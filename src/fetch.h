@@ -56,6 +56,9 @@ struct fetch_stats {
      * those that a later acquire() then found in the RAM cache */
     uint64_t prefetch_bricks, prefetch_bytes, prefetch_used_bytes;
     uint64_t readahead_bytes;  /* own-shard bytes hinted (fetcher_readahead) */
+    /* of local_bytes: the shard bytes the page-cache ledger held when they
+     * were read (fetcher_set_page_budget): from memory, not the disk */
+    uint64_t page_hit_bytes;
 };
 
 struct fetcher;
@@ -75,6 +78,14 @@ void fetcher_get_stats(const struct fetcher *f, struct fetch_stats *st);
  * tile, so that a frame whose bricks exceed --ram-mem keeps a stable part
  * of them cached for the next one. */
 void fetcher_frame_begin(struct fetcher *f);
+/* The page cache as a third cache (pagekeep.h): budget bytes of the shard
+ * bricks this rank reads stay in the kernel's page cache, in the brick
+ * caches' order, and the pages of the others are dropped behind the reads
+ * (store_drop_brick), so that a frame whose shard bytes exceed the page
+ * cache reads a stable part of them from memory every frame.  0 (the
+ * default): no ledger, the kernel's own policy.  Replaces an earlier
+ * ledger.  0, or -BW_ENOMEM with a message. */
+int fetcher_set_page_budget(struct fetcher *f, size_t budget);
 /* Node reads: this rank reads shard k's bricks from the shard's file (the
  * store's reads, counted as local) rather than asking the remote side.
  * For a shard whose owner shares this node, so that the file and its page

@@ -60,6 +60,8 @@ struct args {
     int prefetch;            /* --prefetch on|off */
     int readahead;           /* --readahead on|off */
     int node_read;           /* --node-read on|off */
+    int page_auto;           /* --page-mem auto (the default) */
+    size_t page_mem;         /* --page-mem SIZE; 0: off */
     enum store_scalar opacity_from;  /* colour stores: the TF's scalar */
 };
 

@@ -21,6 +21,7 @@
 #include "fetch.h"
 #include "http.h"
 #include "image.h"
+#include "pagekeep.h"
 #include "path.h"
 #include "render.h"
 #include "scene.h"
@@ -105,6 +106,14 @@ static void usage(FILE *f)
         "  --node-read on|off   read the shards whose owners share this node straight from\n"
         "                       their files (the same page cache); off: by MPI_Get, as from\n"
         "                       other nodes (default on)\n"
+        "  --page-mem SIZE|auto|off  page-cache budget per rank: this much of the shard\n"
+        "                       bricks a rank reads stays in the kernel's page cache, in\n"
+        "                       the brick caches' order, and the pages of the others are\n"
+        "                       dropped behind the reads, so that a frame larger than the\n"
+        "                       page cache still reads a stable part from memory; auto:\n"
+        "                       3/4 of what MemAvailable leaves after the node's ranks'\n"
+        "                       --ram-mem and --device-mem, shared by them; off: the\n"
+        "                       kernel's own policy (default auto)\n"
         "  --device N           OpenCL device index (default: $BRICKWALL_DEVICE, else 0)\n"
         "  --device-bricks M    image, buffer or auto (default auto: buffer on CPUs)\n"
         "  --device-mem SIZE    device brick cache budget (default 512M)\n"
@@ -129,7 +138,8 @@ static int parse_args(int argc, char **argv, struct args *a)
            O_MOSAIC, O_BEZELS, O_BG, O_STATS, O_LOGDIR, O_RESCALE, O_NOSKIP, O_QUIET,
            O_LOD, O_PROG, O_CLIPBOX, O_CLIPPLANE, O_CONTROL, O_MOTION, O_FBUDGET, O_PATH,
            O_HTTP, O_CLASSIFY, O_JITTER, O_WINDOW, O_DISPLAY,
-           O_HTTP_TOKEN, O_PREFETCH, O_READAHEAD, O_NODE_READ, O_OPACITY_FROM, O_OPUNIT };
+           O_HTTP_TOKEN, O_PREFETCH, O_READAHEAD, O_NODE_READ, O_OPACITY_FROM, O_OPUNIT,
+           O_PAGE_MEM };
     static const struct option opts[] = {
         {"store", 1, 0, O_STORE}, {"wall", 1, 0, O_WALL}, {"camera", 1, 0, O_CAMERA},
         {"tf", 1, 0, O_TF}, {"out", 1, 0, O_OUT}, {"frames", 1, 0, O_FRAMES}, {"max-frames", 1, 0, O_MAXF},
@@ -148,7 +158,7 @@ static int parse_args(int argc, char **argv, struct args *a)
         {"window", 1, 0, O_WINDOW},
         {"display", 0, 0, O_DISPLAY}, {"http-token", 1, 0, O_HTTP_TOKEN},
         {"prefetch", 1, 0, O_PREFETCH}, {"readahead", 1, 0, O_READAHEAD},
-        {"node-read", 1, 0, O_NODE_READ},
+        {"node-read", 1, 0, O_NODE_READ}, {"page-mem", 1, 0, O_PAGE_MEM},
         {"opacity-from", 1, 0, O_OPACITY_FROM},
         {"opacity-unit", 1, 0, O_OPUNIT},
         {"help", 0, 0, 'h'}, {0, 0, 0, 0}};
@@ -170,6 +180,7 @@ static int parse_args(int argc, char **argv, struct args *a)
     a->prefetch = 1;
     a->readahead = 1;   /* half the disk bytes, 1.5x faster: perf/RESULTS.md, out of core */
     a->node_read = 1;   /* no Gets' page pinning, no faults: perf/RESULTS.md, node reads */
+    a->page_auto = 1;
     int c;
     double v;
     opterr = 0;
@@ -225,6 +236,14 @@ static int parse_args(int argc, char **argv, struct args *a)
         case O_RMEM:
             if (args_size(optarg, &a->ram_mem) < 0 || !a->ram_mem)
                 return bw_error(BW_EARG, "--ram-mem: bad value '%s' (e.g. 1G)", optarg);
+            break;
+        case O_PAGE_MEM:
+            a->page_auto = !strcmp(optarg, "auto");
+            a->page_mem = 0;
+            if (!a->page_auto && strcmp(optarg, "off") &&
+                (args_size(optarg, &a->page_mem) < 0 || !a->page_mem))
+                return bw_error(BW_EARG, "--page-mem: bad value '%s' (a size such as 4G, auto "
+                                "or off)", optarg);
             break;
         case O_SHARDDIR: a->shard_dir = optarg; break;
         case O_PNG16: a->png16 = 1; break;
@@ -498,6 +517,22 @@ static int node_reads(struct job *j)
     return 0;
 }
 
+/* --page-mem: the page-cache ledger's budget (pagekeep.h); auto shares
+ * what MemAvailable leaves after the caches of this node's ranks. */
+static size_t page_budget(const struct job *j)
+{
+    const struct args *a = &j->a;
+    size_t avail;
+    if (!a->page_auto)
+        return a->page_mem;
+    if (pagekeep_mem_available(&avail) < 0)
+        return 0;            /* no /proc/meminfo: the kernel's own policy */
+    int here = 0;
+    for (int r = 0; r < j->size; r++)
+        here += j->size == 1 || r == j->rank || dist_same_node(r);
+    return pagekeep_auto_budget(avail, here, a->ram_mem + a->device_mem);
+}
+
 static int setup_render(struct job *j)
 {
     const struct args *a = &j->a;
@@ -513,6 +548,8 @@ static int setup_render(struct job *j)
         return -1;
     int rc;
     if (have_remote && a->node_read && (rc = node_reads(j)) < 0)
+        return rc;
+    if ((rc = fetcher_set_page_budget(j->fetch, page_budget(j))) < 0)
         return rc;
     /* prefetch: one predicted brick between brick launches */
     fetcher_set_prefetch_per_poll(j->fetch, a->prefetch ? 1 : 0);
@@ -799,6 +836,7 @@ int job_render_pass(struct job *j, int frame, const struct view *v, int pass, in
     r.disk_s = f1.local_s - f0.local_s;
     r.device_hit_bytes = st.dev_hit_bytes;
     r.ram_hit_bytes = (int64_t)(f1.ram_hit_bytes - f0.ram_hit_bytes);
+    r.page_hit_bytes = (int64_t)(f1.page_hit_bytes - f0.page_hit_bytes);
     r.prefetch_bytes = (int64_t)(f1.prefetch_bytes - f0.prefetch_bytes);
     r.prefetch_used_bytes = (int64_t)(f1.prefetch_used_bytes - f0.prefetch_used_bytes);
     /* the hint thread runs on its own: what it hinted since the last row */

@@ -88,7 +88,10 @@
       "store bytes of the bricks found in the RAM cache (ram_hits)")                       \
     X(READAHEAD_BYTES, readahead_bytes, I64, SUM, STATS_FMT_I64,                            \
       "bytes of this rank's shards the readahead thread hinted to the kernel "              \
-      "since the last row (--readahead)")
+      "since the last row (--readahead)")                                                   \
+    X(PAGE_HIT_BYTES, page_hit_bytes, I64, SUM, STATS_FMT_I64,                              \
+      "of disk_bytes: bytes the page-cache budget had kept from an earlier read (--page-mem): " \
+      "read from memory, not the disk")
 
 enum stats_type { STATS_I64, STATS_F64 };
 enum stats_sum { STATS_NONE, STATS_SUM, STATS_MAX };

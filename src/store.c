@@ -828,6 +828,14 @@ int store_read_brick(struct store *s, int64_t id, void *buf, size_t bufsize)
     return store_check_brick(s, id, buf);
 }
 
+void store_drop_brick(struct store *s, int64_t id)
+{
+    const struct store_brick *b = store_brick(s, id);
+    if (b && b->shard != STORE_REPLICATED && s->shard_fd[b->shard] >= 0)
+        (void)posix_fadvise(s->shard_fd[b->shard], (off_t)b->offset, (off_t)b->size,
+                            POSIX_FADV_DONTNEED);
+}
+
 #define STORE_ADVISE_PIECE ((uint64_t)4 << 20)
 
 struct advise_run {

@@ -164,6 +164,12 @@ int store_read_brick(struct store *s, int64_t id, void *buf, size_t bufsize);
 /* Checks a payload against brick id's CRC: 0 or -BW_ECHECKSUM (the message
  * as store_read_brick's). */
 int store_check_brick(const struct store *s, int64_t id, const void *buf);
+/* Asks the kernel to drop the page-cache pages of sharded brick id's bytes
+ * from its open shard file (posix_fadvise DONTNEED: clean pages nobody maps
+ * go at once; mapped ones stay).  For the page-cache ledger (pagekeep.h).
+ * A replicated brick, a shard not open here, or a failure of the advice
+ * does nothing: the pages then stay for the kernel to reclaim. */
+void store_drop_brick(struct store *s, int64_t id);
 /* Hinted access, for a reader that says what it will read (store_advise,
  * readahead.h): on, the kernel's own readahead is off on the shards --
  * POSIX_FADV_RANDOM on their files, MADV_RANDOM on their mappings (now and

@@ -17,7 +17,8 @@
 #     each frame k+1 >= 1 has at most half the RAM misses with prefetch on
 #     (the bricks of frame k+1 were read while frame k drew), the pictures
 #     are byte-identical on and off, on 1 and 3 ranks, with --lod-error 0
-#     and with a fixed --level; prefetched bytes are counted and used.
+#     and with a fixed --level; prefetched bytes are counted and used;
+#   - the page cache as a third cache (--page-mem), below.
 BUILD=${BUILD:-build}
 T=$(mktemp -d /tmp/bw_outofcore_XXXXXX)
 trap 'rm -rf "$T"' EXIT
@@ -82,6 +83,46 @@ set -- $h
 [ "$1" -le "$2" ] && [ "$((2 * $1))" -ge "$2" ] &&
   ok "3 ranks: owners hinted $1 bytes for $2 fetched (between half and all of them)" ||
   bad "3 ranks: owners hinted $1 bytes for $2 fetched (want between half and all)"
+
+# The page cache as a third cache (--page-mem).  A steady frame here reads
+# about 19 MB of shard bricks (what the 16M RAM cache does not keep); with a
+# 12 MiB page-cache budget the ranks drop the pages of the others behind
+# their reads.  After 6 frames (two caches take about 4 to settle), frames
+# 4 and 5 read at least budget / shard bytes - 10 points of their bytes
+# from bricks the ledger kept (page_hit_bytes), the shards' resident pages
+# (fincore) are at most 1.5x the budget where without it they are over
+# twice it, and the tiles are byte-identical, on 1 rank and on 3 (node
+# reads, owners' readahead hints).  --page-mem off counts no page hits.
+drop_pages() { for f in "$T"/s/shard-*.bwd; do dd if="$f" iflag=nocache count=0 2>/dev/null; done; }
+resident() { fincore --bytes --noheadings --output RES "$T"/s/shard-*.bwd | awk '{s += $1} END {print s + 0}'; }
+PB=12582912
+R6=$(echo "$R" | sed 's/--max-frames 4/--max-frames 6/')
+for np in 1 3; do
+  for pm in off 12M; do
+    drop_pages
+    if [ "$np" = 1 ]; then
+      $R6 $SMALL --page-mem $pm --out "$T/pm$np$pm" --stats "$T/pm$np$pm.csv" > "$T/pm$np$pm.log" 2>&1
+    else
+      sh tools/mpirun.sh 3 $R6 $SMALL --page-mem $pm --out "$T/pm$np$pm" --stats "$T/pm$np$pm.csv" \
+        > "$T/pm$np$pm.log" 2>&1
+    fi || { bad "$np rank(s) --page-mem $pm"; tail -3 "$T/pm$np$pm.log"; }
+    resident > "$T/pm$np$pm.res"
+    same_dir "$T/big" "$T/pm$np$pm" && ok "$np rank(s), --page-mem $pm: tiles byte-identical" ||
+      bad "$np rank(s), --page-mem $pm changes the picture"
+  done
+  roff=$(cat "$T/pm${np}off.res") ron=$(cat "$T/pm${np}12M.res")
+  hoff=$(sh tools/csvcol.sh "$T/pm${np}off.csv" page_hit_bytes | awk -F, '{s += $1} END {print s + 0}')
+  [ "$hoff" = 0 ] && [ "$roff" -gt $((2 * PB)) ] &&
+    ok "$np rank(s), --page-mem off: no page hits, $roff bytes of the shards resident" ||
+    bad "$np rank(s), --page-mem off: $hoff page-hit bytes, $roff bytes resident (want 0 and > $((2 * PB)))"
+  [ "$ron" -le $((3 * PB / 2)) ] && ok "$np rank(s), --page-mem 12M: $ron bytes of the shards resident (<= 1.5x the budget)" ||
+    bad "$np rank(s), --page-mem 12M: $ron bytes of the shards resident (want <= $((3 * PB / 2)))"
+  sh tools/csvcol.sh "$T/pm${np}12M.csv" frame disk_bytes page_hit_bytes |
+    awk -F, '{d[$1] += $2; h[$1] += $3} END {for (k in d) print k, d[k], h[k]}' | sort -n > "$T/pm$np.txt"
+  awk -v pb=$PB '$1 >= 4 {n++; if ($2 <= pb || $3 < $2 * (pb / $2 - 0.10)) bad = 1} END {exit bad || n != 2}' "$T/pm$np.txt" &&
+    ok "$np rank(s), --page-mem 12M: frames 4-5 read $(awk '$1 >= 4 {printf "%s%d of %d", s, $3, $2; s = ", "}' "$T/pm$np.txt") bytes from kept pages (>= budget / bytes - 10 points)" ||
+    { bad "$np rank(s), --page-mem 12M: frame, disk_bytes, page_hit_bytes:"; cat "$T/pm$np.txt"; }
+done
 
 printf '{"tiles": [2, 2], "tile_px": [128, 128], "mullion_px": [4, 4]}\n' > "$T/wall2.json"
 P="$BUILD/brickwall-render --store $T/s --wall $T/wall2.json --tf rainbow --quiet

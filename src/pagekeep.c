@@ -2,9 +2,11 @@
  * pagekeep.c - the page-cache ledger (see pagekeep.h).
  *
  * A record per held brick, found through a table of pointers indexed by
- * brick id (8 bytes a brick of the store: 0.6 MB for the 81 thousand
+ * brick id (8 bytes a brick of the store: 0.7 MB for the 83 thousand
  * bricks of perf/outofcore.sh's 41 GB store), ordered by cachepol.  Every
- * held record is unpinned: a read pins and unpins at once.
+ * held record is unpinned: a read pins and unpins at once.  Forgotten
+ * records wait on a spare list for the next brick, so a steady frame
+ * allocates nothing.
  */
 #include "pagekeep.h"
 
@@ -17,11 +19,13 @@
 
 struct keep {
     int64_t id;
+    struct keep *spare;          /* next on the spare list */
     struct cachepol_node node;   /* node.size: the brick's bytes */
 };
 
 struct pagekeep {
     struct keep **slot;          /* by brick id; NULL: not held */
+    struct keep *spare;          /* forgotten records, reused: no malloc once warm */
     int64_t nbricks;
     struct cachepol pol;
     size_t budget, bytes;
@@ -60,6 +64,11 @@ void pagekeep_destroy(struct pagekeep *k)
         return;
     for (int64_t i = 0; i < k->nbricks; i++)
         free(k->slot[i]);
+    while (k->spare) {
+        struct keep *e = k->spare;
+        k->spare = e->spare;
+        free(e);
+    }
     free(k->slot);
     free(k);
 }
@@ -89,7 +98,9 @@ int pagekeep_read(struct pagekeep *k, int64_t id, size_t size)
         k->st.hit_bytes += size;
         return 1;
     }
-    if (size > k->budget || !(e = malloc(sizeof *e))) {
+    if (size <= k->budget && (e = k->spare) != NULL)
+        k->spare = e->spare;
+    else if (size > k->budget || !(e = malloc(sizeof *e))) {
         drop(k, id, size);
         return 0;
     }
@@ -103,7 +114,8 @@ int pagekeep_read(struct pagekeep *k, int64_t id, size_t size)
         k->bytes -= v->size;
         k->slot[x->id] = NULL;
         drop(k, x->id, v->size);
-        free(x);
+        x->spare = k->spare;
+        k->spare = x;
     }
     k->bytes += size;
     k->slot[id] = e;

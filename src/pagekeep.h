@@ -20,6 +20,14 @@
  * being found by the kernel's reclaim.  While everything read fits the
  * budget nothing is ever dropped: the kernel's own policy is untouched.
  *
+ * Measured at level 6 of perf/outofcore.sh (perf/RESULTS.md, the page
+ * cache as a third cache): the disk read 30% fewer bytes and the system
+ * time fell from about 60% to 44%, but the disk's rate fell with the
+ * bytes, so frames were no slower and at most a little faster.  Keeping
+ * the lowest-placed bricks instead (a heap by shard offset, so that the
+ * disk reads the rest in long runs) measured the same, so the ledger keeps
+ * the brick caches' order.
+ *
  * A brick the ledger holds when it is read again was, as far as the ledger
  * knows, read from memory, not the disk (pagekeep_read's 1, counted as a
  * hit).  The kernel may still have reclaimed it under pressure from others

@@ -70,6 +70,7 @@ struct hint;   /* a readahead record (render_plan.c) */
 struct job {
     struct args a;
     int rank, size;
+    size_t page_budget;      /* --page-mem's, per rank (0: off) */
     struct store *s;
     struct scene sc;
     struct fetcher *fetch;

@@ -549,7 +549,8 @@ static int setup_render(struct job *j)
     int rc;
     if (have_remote && a->node_read && (rc = node_reads(j)) < 0)
         return rc;
-    if ((rc = fetcher_set_page_budget(j->fetch, page_budget(j))) < 0)
+    j->page_budget = page_budget(j);
+    if ((rc = fetcher_set_page_budget(j->fetch, j->page_budget)) < 0)
         return rc;
     /* prefetch: one predicted brick between brick launches */
     fetcher_set_prefetch_per_poll(j->fetch, a->prefetch ? 1 : 0);
@@ -1225,9 +1226,10 @@ int main(int argc, char **argv)
     /* with --control stdin, stdout carries the answers and nothing else */
     FILE *info = j.a.control && !strcmp(j.a.control, "stdin") ? stderr : stdout;
     if (ok && j.rank == 0 && !j.a.quiet) {
-        fprintf(info, "brickwall-render: %d rank(s), wall %s (%dx%d tiles of %dx%d), device %s\n",
-                j.size, j.sc.wall.name, j.sc.wall.cols, j.sc.wall.rows, j.sc.wall.tile_w,
-                j.sc.wall.tile_h, renderer_device(j.r));
+        fprintf(info, "brickwall-render: %d rank(s), wall %s (%dx%d tiles of %dx%d), device %s, "
+                "page-cache budget %s%.0f MiB a rank\n", j.size, j.sc.wall.name, j.sc.wall.cols,
+                j.sc.wall.rows, j.sc.wall.tile_w, j.sc.wall.tile_h, renderer_device(j.r),
+                j.a.page_auto ? "(auto) " : "", (double)j.page_budget / 1048576);
         fflush(info);
     }
     if (ok && j.rank == 0 && j.chan && control_port(j.chan) >= 0) {

@@ -421,7 +421,7 @@ static int stand_in(void *ctx, int64_t id, int64_t *anc)
 
 int fetcher_has(const struct fetcher *f, int64_t id)
 {
-    return ramcache_contains(f->rc, id);
+    return ramcache_contains(f->rc, id) || (f->pk && pagekeep_holds(f->pk, id));
 }
 
 int fetcher_readahead(struct fetcher *f, const int64_t *ids, const float *pos, int64_t n,

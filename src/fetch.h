@@ -144,8 +144,9 @@ int fetcher_readahead(struct fetcher *f, const int64_t *ids, const float *pos, i
 /* Waits until the hint thread has hinted what the window covers now (for
  * tests; a no-op without a plan). */
 void fetcher_readahead_sync(struct fetcher *f);
-/* 1 when brick id is in the RAM cache now (a requester leaves it out of
- * the owners' readahead). */
+/* 1 when no disk need read brick id for this rank now: it is in the RAM
+ * cache, or the page-cache ledger keeps its pages (fetcher_set_page_budget)
+ * -- a requester leaves it out of the owners' readahead. */
 int fetcher_has(const struct fetcher *f, int64_t id);
 /* Observer for tests and traces: called with each brick prefetched. */
 void fetcher_set_prefetch_hook(struct fetcher *f, void (*hook)(void *ctx, int64_t id),

@@ -55,7 +55,8 @@ static int hint_cmp(const void *a, const void *b)
 }
 
 /* Appends id at walk index k to the hints unless no owner need read it
- * (replicated, or cached here: in the device or the RAM cache now). */
+ * (replicated, or cached here: in the device or the RAM cache now, or in
+ * pages the page-cache ledger keeps). */
 static int add_hint(struct job *j, int64_t id, double k)
 {
     const struct store_brick *b = store_brick(j->s, id);
@@ -111,7 +112,7 @@ static int list_hints(struct job *j, const struct view *v, const struct lod_cut 
 }
 
 /* Owner readahead (fetch.h).  Each rank lists the bricks its tiles draw in
- * view v that it holds in neither cache, then those of the view job_predict()
+ * view v that it holds in neither cache nor kept pages, then those of the view job_predict()
  * predicted (which it prefetches while v draws: with the kernel's
  * read-around off, a Get of a page nobody hinted reads 4 KiB at a time),
  * and sends each owner its part (dist_exchange); each owner plans what it

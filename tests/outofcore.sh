@@ -72,17 +72,19 @@ same_dir "$T/big" "$T/small3" && ok "3 ranks, 16M/8M: tiles byte-identical" || b
 awk -v t="$f0" '$3 != t {bad = 1} END {exit bad || NR != 4}' "$T/small3.txt" &&
   ok "3 ranks: device + RAM hits + fetched bytes = $f0 in every frame" ||
   { bad "3 ranks: bytes by source:"; cat "$T/small3.txt"; }
-# owner readahead hints only what requesters will fetch: over the 4 frames
-# the owners hint no more than the ranks fetch (disk + remote bytes,
-# prefetch included), where hinting every brick drawn hinted 1.2x that.
-# (Totals: an owner without tiles writes its row before its hint thread
-# is done, so a frame's hints can land in the next row.)
-h=$(sh tools/csvcol.sh "$T/small3.csv" readahead_bytes disk_bytes remote_bytes |
-  awk -F, '{h += $1; g += $2 + $3} END {print h, g}')
+# owner readahead hints only what requesters will fetch from the disk:
+# over the 4 frames the owners hint no more than the ranks fetch (disk +
+# remote bytes, prefetch included) less the pages the page-cache ledger
+# kept (page_hit_bytes: this store fits its budget, so every read after
+# the first is one), and at least half of it; hinting every brick drawn
+# hinted 1.2x that.  (Totals: an owner without tiles writes its row before
+# its hint thread is done, so a frame's hints can land in the next row.)
+h=$(sh tools/csvcol.sh "$T/small3.csv" readahead_bytes disk_bytes remote_bytes page_hit_bytes |
+  awk -F, '{h += $1; g += $2 + $3 - $4; p += $4} END {print h, g, p}')
 set -- $h
-[ "$1" -le "$2" ] && [ "$((2 * $1))" -ge "$2" ] &&
-  ok "3 ranks: owners hinted $1 bytes for $2 fetched (between half and all of them)" ||
-  bad "3 ranks: owners hinted $1 bytes for $2 fetched (want between half and all)"
+[ "$1" -le "$2" ] && [ "$((2 * $1))" -ge "$2" ] && [ "$3" -gt 0 ] &&
+  ok "3 ranks: owners hinted $1 bytes for $2 fetched from the disk (between half and all of them; $3 from kept pages)" ||
+  bad "3 ranks: owners hinted $1 bytes for $2 fetched from the disk (want between half and all; $3 from kept pages)"
 
 # The page cache as a third cache (--page-mem).  A steady frame here reads
 # about 19 MB of shard bricks (what the 16M RAM cache does not keep); with a

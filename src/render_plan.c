@@ -112,14 +112,14 @@ static int list_hints(struct job *j, const struct view *v, const struct lod_cut 
 }
 
 /* Owner readahead (fetch.h).  Each rank lists the bricks its tiles draw in
- * view v that it holds in neither cache nor kept pages, then those of the view job_predict()
- * predicted (which it prefetches while v draws: with the kernel's
- * read-around off, a Get of a page nobody hinted reads 4 KiB at a time),
- * and sends each owner its part (dist_exchange); each owner plans what it
- * receives.  An owner hinting every brick any tile draws read 12-15% of a
- * level-6 frame's disk bytes for bricks already cached (perf/RESULTS.md).
- * A brick cached now but evicted before it is drawn goes unhinted (0-10
- * bricks a rank and frame at level 6). */
+ * view v that it holds in neither cache nor kept pages, then those of the
+ * view job_predict() predicted (which it prefetches while v draws: with
+ * the kernel's read-around off, a Get of a page nobody hinted reads 4 KiB
+ * at a time), and sends each owner its part (dist_exchange); each owner
+ * plans what it receives.  An owner hinting every brick any tile draws
+ * read 12-15% of a level-6 frame's disk bytes for bricks already cached
+ * (perf/RESULTS.md).  A brick cached now but evicted before it is drawn
+ * goes unhinted (0-10 bricks a rank and frame at level 6). */
 int job_plan_readahead(struct job *j, const struct view *v, const struct lod_cut *c, int pass)
 {
     int64_t own = 0, n = 0;

@@ -529,7 +529,7 @@ static size_t page_budget(const struct job *j)
         return 0;            /* no /proc/meminfo: the kernel's own policy */
     int here = 0;
     for (int r = 0; r < j->size; r++)
-        here += j->size == 1 || r == j->rank || dist_same_node(r);
+        here += dist_same_node(r);   /* this rank included */
     return pagekeep_auto_budget(avail, here, a->ram_mem + a->device_mem);
 }
 

@@ -51,7 +51,7 @@
 #   dd_max_mb_s (the lowest and highest of B_dd's three samples),
 #   dd_same_mb_s (B_same: the issue's "dd of the same size", the median of
 #   three: the 4 shards at once, each as many MiB as a steady frame of the
-#   level reads over 4, the second of two passes from a dropped page cache,
+#   level has the disk serve (from_disk_bytes) over 4, the second of two passes from a dropped page cache,
 #   so the page cache is full as in a steady frame; same_rates below),
 #   dd_same_first_mb_s (the first passes' median),dd_same_min_mb_s,
 #   dd_same_max_mb_s,model_same_s (bytes from the disk / B_same),
@@ -168,8 +168,8 @@ sample_disk() {
 }
 
 # B_same: the issue's "dd of the same size".  The 4 shards read at once,
-# bs=16M, each as many MiB as a steady frame of the level reads from disk
-# and owners (the median of frames 1 on, over 4: $1), twice from a dropped
+# bs=16M, each as many MiB as a steady frame of the level has the disk
+# serve (the median of frames 1 on, over 4: $1; frame_mib), twice from a dropped
 # page cache; the second pass is timed (B_same), the first too (B_same0).
 # The second pass is what a steady frame meets: a page cache that the
 # bytes before filled, so every page read evicts one (where the frame's
@@ -184,11 +184,11 @@ same_rates() {  # MIB_PER_SHARD
 }
 
 # MiB per shard of a steady frame (frames 1 on; frame 0 alone if none) of
-# stats file $1: disk + remote bytes summed over ranks, median (stat3),
-# over 4
+# stats file $1: the bytes the disk served, disk + remote - page_hit_bytes
+# summed over ranks, median (stat3), over 4
 frame_mib() {
-  set -- $(stat3 $(sh tools/csvcol.sh "$1" frame disk_bytes remote_bytes |
-    awk -F, '{b[$1] += $2 + $3; if ($1 > m) m = $1}
+  set -- $(stat3 $(sh tools/csvcol.sh "$1" frame disk_bytes remote_bytes page_hit_bytes |
+    awk -F, '{b[$1] += $2 + $3 - $4; if ($1 > m) m = $1}
       END { for (f = (m > 0); f <= m; f++) printf "%.0f\n", b[f] }'))
   awk -v b="$1" 'BEGIN {printf "%d\n", b / 4 / 1048576 + 1}'
 }
@@ -233,7 +233,7 @@ for L in $LEVELS; do
       { tail -5 "$WORK/o_log" >&2; exit 1; }
     echo "outofcore: level $L, $mode: $n frames in $(( $(date +%s) - t1 )) s" >&2
     r1=$(dev_read)
-    eval "DEVREAD_$L$mode=$(( r1 - r0 ))"
+    echo $(( r1 - r0 )) > "$WORK/o_$L$mode.devread"
     rm -rf "$WORK/o_img"
     sample_disk
     [ "$mode" = on ] && FMIB=$(frame_mib "$st")
@@ -251,7 +251,7 @@ for L in $LEVELS; do
     [ "$mode" = off ] && [ "$OFF_FRAMES" -lt "$n" ] && n=$OFF_FRAMES
     note="$n of 10 frames"
     st=$WORK/o_$L$mode.csv
-    eval "devread=\$DEVREAD_$L$mode"
+    devread=$(cat "$WORK/o_$L$mode.devread")
     sh tools/csvcol.sh "$st" frame frame_s kernel_s bricks_drawn device_hit_bytes ram_hit_bytes \
       disk_bytes remote_bytes prefetch_bytes prefetch_used_bytes readahead_bytes upload_s \
       page_hit_bytes |

@@ -191,6 +191,16 @@ static int seg_of(const struct cachepol *p, const struct cachepol_node *n)
     }
 }
 
+void cachepol_step(struct cachepol *p)
+{
+    p->tick++;
+}
+
+int cachepol_is_old(const struct cachepol *p, const struct cachepol_node *n)
+{
+    return n->list != CACHEPOL_PINNED && seg_of(p, n) <= SEG_OVERDUE;
+}
+
 /* The first node of segment g, or NULL when it is empty. */
 static struct cachepol_node *seg_first(const struct cachepol *p, int g)
 {

@@ -107,6 +107,9 @@ void cachepol_init(struct cachepol *p);
 /* Starts the next frame: prev becomes stale, fresh and kept become prev,
  * and the walk's position starts again from 0. */
 void cachepol_frame_begin(struct cachepol *p);
+/* One step of the walk that used no entry (a brick the cache does not
+ * take: pagekeep_skip), so that positions count it as a use would. */
+void cachepol_step(struct cachepol *p);
 /* A new entry of size bytes, loaded in this frame, pinned (on no list). */
 void cachepol_add(struct cachepol *p, struct cachepol_node *n, size_t size);
 /* Takes unpinned n off its list (n must be on one). */
@@ -120,6 +123,9 @@ void cachepol_remove(struct cachepol *p, struct cachepol_node *n);
  * unpinned entry appears once. */
 struct cachepol_node *cachepol_victim(const struct cachepol *p,
                                       const struct cachepol_node *after);
+/* 1 when unpinned n is stale or overdue (classes 1 and 2 above): most
+ * likely out of the view, so that a new entry is worth its room. */
+int cachepol_is_old(const struct cachepol *p, const struct cachepol_node *n);
 /* Bytes and entries on the lists (the unpinned ones). */
 size_t cachepol_unpinned_bytes(const struct cachepol *p);
 size_t cachepol_unpinned_count(const struct cachepol *p);

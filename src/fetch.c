@@ -2,10 +2,12 @@
  * fetch.c - RAM cache -> local store -> remote owner; see fetch.h.
  *
  * Pipelining: prefetch() hands over the bricks the tile is about to draw.
- * Up to FETCH_AHEAD remote ones are kept in flight: each has a pinned,
- * not-yet-filled RAM cache entry and a Get handle in `ahead`.  acquire() of
- * such a brick waits for its Get (usually long done) and tops the pipeline
- * up again, so the network works while the kernel draws.
+ * Up to FETCH_AHEAD of them are kept in flight: each has a pinned,
+ * not-yet-filled RAM cache entry and, in `ahead`, a Get handle or (with
+ * direct reads on, fetcher_set_direct) a handle of a read on the reader's
+ * threads.  acquire() of such a brick waits for it (usually long done) and
+ * tops the pipeline up again, so the network and the disk work while the
+ * kernel draws.  A read always ends in its wait; only Gets are parked.
  *
  * Damaged bricks (fetch.h): `stand`, allocated at the first one, holds per
  * brick NOT_DAMAGED or the brick drawn instead (an ancestor id, or -1).
@@ -18,6 +20,7 @@
 #include "ramcache.h"
 #include "pagekeep.h"
 #include "readahead.h"
+#include "reader.h"
 
 #include <stdio.h>
 #include <stdlib.h>
@@ -33,7 +36,8 @@
  * synchronous Get) <= FETCH_LOST. */
 #define FETCH_LOST (2 * FETCH_AHEAD)
 
-struct inflight { int64_t id; int handle; void *buf; };
+/* local: a read on the reader (direct: past the page cache); else a Get */
+struct inflight { int64_t id; int handle; void *buf; int local, direct; };
 
 struct fetcher {
     struct store *s;
@@ -63,6 +67,11 @@ struct fetcher {
     int ra_on;
     int fail_rc;                         /* last acquire failure not a damage */
     struct pagekeep *pk;                 /* --page-mem's ledger; NULL: off */
+    /* direct reads (fetcher_set_direct): the reader, and this thread's
+     * bounce buffer for the reads it makes itself */
+    struct reader *rd;
+    void *bounce;
+    size_t bounce_size;
 };
 
 static const void *acquire(void *ctx, int64_t id);
@@ -103,7 +112,7 @@ struct fetcher *fetcher_create(struct store *s, size_t ram_budget,
  * the entry). */
 static int park(struct fetcher *f, struct inflight in)
 {
-    if (!f->remote.pending || !f->remote.pending(f->remote.ctx, in.handle))
+    if (in.local || !f->remote.pending || !f->remote.pending(f->remote.ctx, in.handle))
         return 0;
     f->lost[f->nlost++] = in;   /* room: FETCH_LOST */
     return 1;
@@ -131,10 +140,34 @@ static int is_lost(struct fetcher *f, int64_t id)
     return 0;
 }
 
+/* The ledger's account of a shard read that ended well (pagekeep.h):
+ * through the page cache, pagekeep_read (a hit counted); past it, a skip. */
+static void ledger_note(struct fetcher *f, int64_t id, const struct store_brick *b, int direct)
+{
+    if (!f->pk || b->shard == STORE_REPLICATED)
+        return;
+    if (direct)
+        pagekeep_skip(f->pk, (size_t)b->size);
+    else if (pagekeep_read(f->pk, id, (size_t)b->size))
+        f->st.page_hit_bytes += b->size;
+}
+
+/* Waits for in-flight brick in: 0 when its bytes are in in->buf (a read's
+ * CRC checked, its ledger told). */
+static int wait_inflight(struct fetcher *f, const struct inflight *in)
+{
+    if (!in->local)
+        return f->remote.wait(f->remote.ctx, in->handle);
+    int rc = reader_wait(f->rd, in->handle);
+    if (rc == 0)
+        ledger_note(f, in->id, store_brick(f->s, in->id), in->direct);
+    return rc;
+}
+
 static void drain(struct fetcher *f)
 {
     for (int i = 0; i < f->nahead; i++)
-        if (f->remote.wait(f->remote.ctx, f->ahead[i].handle) == 0 || !park(f, f->ahead[i]))
+        if (wait_inflight(f, &f->ahead[i]) == 0 || !park(f, f->ahead[i]))
             ramcache_drop(f->rc, f->ahead[i].id);
     f->nahead = 0;
     if (f->nlost > 0)
@@ -146,6 +179,8 @@ void fetcher_destroy(struct fetcher *f)
     if (!f)
         return;
     drain(f);
+    reader_destroy(f->rd);
+    free(f->bounce);
     /* with Gets that may still write into it the cache is leaked on purpose
      * (the job is failing anyway) */
     if (f->nlost == 0)
@@ -178,29 +213,55 @@ int fetcher_read_shard(struct fetcher *f, int shard)
     return 0;
 }
 
-/* Starts Gets for the next remote bricks of the list, up to FETCH_AHEAD in
- * flight, while the RAM budget allows. */
+/* 1 when sharded brick id is to be read past the page cache: direct reads
+ * are on and the ledger (if any) would not keep it (pagekeep_admits). */
+static int wants_direct(const struct fetcher *f, int64_t id, const struct store_brick *b)
+{
+    return f->rd && b->shard != STORE_REPLICATED &&
+           !(f->pk && pagekeep_admits(f->pk, id, (size_t)b->size));
+}
+
+/* Starts Gets, and with direct reads on reads, for the next bricks of the
+ * list (not the replicated part's: those are in memory), up to
+ * FETCH_AHEAD in flight, while the RAM budget allows. */
 static void top_up(struct fetcher *f)
 {
     while (f->nahead < FETCH_AHEAD && f->nlost + f->nahead + 1 < FETCH_LOST &&
            f->cursor < f->nlist) {
         int64_t id = f->list[f->cursor];
         const struct store_brick *b = store_brick(f->s, id);
-        if (!b || is_local(f, b) || ramcache_contains(f->rc, id) || is_damaged(f, id)) {
+        int local = b && is_local(f, b);
+        if (!b || (local && (!f->rd || b->shard == STORE_REPLICATED)) ||
+            ramcache_contains(f->rc, id) || is_damaged(f, id)) {
+            f->cursor++;
+            continue;
+        }
+        /* the reader's threads never open a file: acquire() reports */
+        if (local && store_open_shard(f->s, b->shard) < 0) {
+            bw_errclear();
             f->cursor++;
             continue;
         }
         void *buf = ramcache_alloc(f->rc, id, (size_t)b->size);
         if (!buf)
             return;          /* budget full of pinned bricks: later */
-        int h = f->remote.start(f->remote.ctx, id, buf, (size_t)b->size);
+        int direct = local && wants_direct(f, id, b);
+        int h = local ? reader_start(f->rd, id, buf, (size_t)b->size, direct)
+                      : f->remote.start(f->remote.ctx, id, buf, (size_t)b->size);
         if (h < 0) {
             ramcache_drop(f->rc, id);
+            bw_errclear();
             return;          /* acquire() will try again and report */
         }
-        f->ahead[f->nahead++] = (struct inflight){id, h, buf};
-        f->st.remote_gets++;
-        f->st.remote_bytes += b->size;
+        f->ahead[f->nahead++] = (struct inflight){id, h, buf, local, direct};
+        if (local) {
+            f->st.local_reads++;
+            f->st.local_bytes += b->size;
+            f->st.direct_bytes += direct ? b->size : 0;
+        } else {
+            f->st.remote_gets++;
+            f->st.remote_bytes += b->size;
+        }
         f->cursor++;
     }
 }
@@ -210,7 +271,7 @@ static void prefetch(void *ctx, const int64_t *ids, int64_t n)
     struct fetcher *f = ctx;
     drain(f);
     f->nlist = f->cursor = 0;
-    if (!f->has_remote || n == 0)
+    if ((!f->has_remote && !f->rd) || n == 0)
         return;
     if (n > f->cap) {
         int64_t *p = realloc(f->list, sizeof *p * (size_t)n);
@@ -283,16 +344,16 @@ static void *take_inflight(struct fetcher *f, int64_t id)
         struct inflight in = f->ahead[i];
         f->ahead[i] = f->ahead[--f->nahead];
         double t0 = bw_now();
-        int rc = f->remote.wait(f->remote.ctx, in.handle);
+        int rc = wait_inflight(f, &in);
         int kept = rc < 0 && park(f, in);   /* the Get may still write in.buf */
-        if (rc == 0)
+        if (rc == 0 && !in.local)           /* a read checked its own */
             rc = store_check_brick(f->s, id, in.buf);
-        f->st.remote_s += bw_now() - t0;
+        *(in.local ? &f->st.local_s : &f->st.remote_s) += bw_now() - t0;
         f->st.ram_misses++;
         if (kept)
             return failed(f, rc);
         if (rc == -BW_ECHECKSUM) {
-            rc = damaged(f, id, in.buf, 1);
+            rc = damaged(f, id, in.buf, !in.local);
             return rc < 0 ? failed(f, rc) : NULL;
         }
         if (rc < 0) {
@@ -304,18 +365,22 @@ static void *take_inflight(struct fetcher *f, int64_t id)
     return NULL;
 }
 
-/* Reads local brick id into p (started at t0) and counts it; a sharded
- * brick read intact then has the page-cache ledger's turn (pagekeep.h). */
+/* Reads local brick id into p (started at t0), past the page cache where
+ * wants_direct() says so, and counts it; a sharded brick read intact then
+ * has the page-cache ledger's turn (pagekeep.h). */
 static int read_local(struct fetcher *f, int64_t id, const struct store_brick *b, void *p,
                       double t0)
 {
-    int rc = store_read_brick(f->s, id, p, (size_t)b->size);
+    int direct = wants_direct(f, id, b);
+    int rc = direct ? store_read_brick_direct(f->s, id, p, (size_t)b->size, f->bounce,
+                                              f->bounce_size)
+                    : store_read_brick(f->s, id, p, (size_t)b->size);
     f->st.local_reads++;
     f->st.local_bytes += b->size;
+    f->st.direct_bytes += direct ? b->size : 0;
     f->st.local_s += bw_now() - t0;
-    if (rc == 0 && f->pk && b->shard != STORE_REPLICATED &&
-        pagekeep_read(f->pk, id, (size_t)b->size))
-        f->st.page_hit_bytes += b->size;
+    if (rc == 0)
+        ledger_note(f, id, b, direct);
     return rc;
 }
 
@@ -380,7 +445,7 @@ static const void *acquire(void *ctx, int64_t id)
                     : bw_error(BW_EMPI, "fetch: brick %lld: %d failed Gets may still be writing; "
                                "no more remote reads", (long long)id, f->nlost);
         rc = h < 0 ? h : f->remote.wait(f->remote.ctx, h);
-        if (h >= 0 && rc < 0 && park(f, (struct inflight){id, h, p}))
+        if (h >= 0 && rc < 0 && park(f, (struct inflight){id, h, p, 0, 0}))
             return failed(f, rc);   /* the Get may still write p: p stays */
         if (rc == 0)
             rc = store_check_brick(f->s, id, p);
@@ -422,6 +487,12 @@ static int stand_in(void *ctx, int64_t id, int64_t *anc)
 int fetcher_has(const struct fetcher *f, int64_t id)
 {
     return ramcache_contains(f->rc, id) || (f->pk && pagekeep_holds(f->pk, id));
+}
+
+int fetcher_reads_itself(const struct fetcher *f, int64_t id)
+{
+    const struct store_brick *b = store_brick(f->s, id);
+    return f->rd && b && b->shard != STORE_REPLICATED && is_local(f, b);
 }
 
 int fetcher_readahead(struct fetcher *f, const int64_t *ids, const float *pos, int64_t n,
@@ -518,7 +589,7 @@ static int prefetch_one(struct fetcher *f, int64_t id, const struct store_brick 
     } else {
         int h = f->remote.start(f->remote.ctx, id, p, (size_t)b->size);
         rc = h < 0 ? h : f->remote.wait(f->remote.ctx, h);
-        if (h >= 0 && rc < 0 && park(f, (struct inflight){id, h, p}))
+        if (h >= 0 && rc < 0 && park(f, (struct inflight){id, h, p, 0, 0}))
             return -1;      /* the Get may still write p: p stays pinned */
         if (rc == 0)
             rc = store_check_brick(f->s, id, p);
@@ -593,6 +664,26 @@ static void drop_pages(void *ctx, int64_t id)
 {
     struct fetcher *f = ctx;
     store_drop_brick(f->s, id);
+}
+
+int fetcher_set_direct(struct fetcher *f, int nthreads)
+{
+    drain(f);
+    f->cursor = f->nlist;
+    reader_destroy(f->rd);
+    f->rd = NULL;
+    free(f->bounce);
+    f->bounce = NULL;
+    store_set_direct(f->s, nthreads > 0);
+    if (nthreads <= 0)
+        return 0;
+    f->bounce_size = (store_direct_bounce_size(f->s) + STORE_DIRECT_ALIGN - 1) /
+                     STORE_DIRECT_ALIGN * STORE_DIRECT_ALIGN;
+    if (!(f->bounce = aligned_alloc(STORE_DIRECT_ALIGN, f->bounce_size)))
+        return bw_error(BW_ENOMEM, "fetch: no memory for a %zu-byte read buffer", f->bounce_size);
+    if (!(f->rd = reader_create(f->s, nthreads, FETCH_AHEAD)))
+        return -BW_ENOMEM;
+    return 0;
 }
 
 int fetcher_set_page_budget(struct fetcher *f, size_t budget)

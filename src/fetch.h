@@ -59,6 +59,8 @@ struct fetch_stats {
     /* of local_bytes: the shard bytes the page-cache ledger held when they
      * were read (fetcher_set_page_budget): from memory, not the disk */
     uint64_t page_hit_bytes;
+    /* of local_bytes: read past the page cache (fetcher_set_direct) */
+    uint64_t direct_bytes;
 };
 
 struct fetcher;
@@ -86,6 +88,17 @@ void fetcher_frame_begin(struct fetcher *f);
  * default): no ledger, the kernel's own policy.  Replaces an earlier
  * ledger.  0, or -BW_ENOMEM with a message. */
 int fetcher_set_page_budget(struct fetcher *f, size_t budget);
+/* Direct reads, nthreads > 0: the bricks of this rank's own shards (and
+ * its node's, fetcher_read_shard) that a tile is about to draw are read on
+ * nthreads threads of their own (reader.h), in the pipeline the Gets use
+ * (FETCH_AHEAD in flight in all), and those the page-cache ledger would
+ * not keep (pagekeep_admits; all of them without a ledger) are read past
+ * the page cache (store_read_brick_direct), as are such bricks read on
+ * demand.  Why: a frame that streams from the disk through the page cache
+ * pays the kernel about a CPU-second a GB to fill and reclaim it
+ * (perf/RESULTS.md, out of core: direct reads).  Pictures are the same.
+ * 0 turns it off (the default).  0, or -BW_ENOMEM with a message. */
+int fetcher_set_direct(struct fetcher *f, int nthreads);
 /* Node reads: this rank reads shard k's bricks from the shard's file (the
  * store's reads, counted as local) rather than asking the remote side.
  * For a shard whose owner shares this node, so that the file and its page
@@ -148,6 +161,11 @@ void fetcher_readahead_sync(struct fetcher *f);
  * cache, or the page-cache ledger keeps its pages (fetcher_set_page_budget)
  * -- a requester leaves it out of the owners' readahead. */
 int fetcher_has(const struct fetcher *f, int64_t id);
+/* 1 when direct reads are on (fetcher_set_direct) and this rank reads
+ * sharded brick id from its file itself, on its reader threads: no owner
+ * need hint it (a hint would fill the page cache with pages a direct read
+ * then reads from the disk again). */
+int fetcher_reads_itself(const struct fetcher *f, int64_t id);
 /* Observer for tests and traces: called with each brick prefetched. */
 void fetcher_set_prefetch_hook(struct fetcher *f, void (*hook)(void *ctx, int64_t id),
                                void *ctx);

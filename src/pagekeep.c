@@ -123,6 +123,23 @@ int pagekeep_read(struct pagekeep *k, int64_t id, size_t size)
     return 0;
 }
 
+int pagekeep_admits(const struct pagekeep *k, int64_t id, size_t size)
+{
+    if (pagekeep_holds(k, id) || k->bytes + size <= k->budget)
+        return 1;
+    const struct cachepol_node *v = cachepol_victim(&k->pol, NULL);
+    return size <= k->budget && v && cachepol_is_old(&k->pol, v);
+}
+
+void pagekeep_skip(struct pagekeep *k, size_t size)
+{
+    k->st.reads++;
+    k->st.read_bytes += size;
+    k->st.skips++;
+    k->st.skip_bytes += size;
+    cachepol_step(&k->pol);
+}
+
 int pagekeep_holds(const struct pagekeep *k, int64_t id)
 {
     return id >= 0 && id < k->nbricks && k->slot[id] != NULL;

@@ -47,6 +47,7 @@ struct pagekeep_stats {
     uint64_t reads, hits;          /* pagekeep_read calls; those it held */
     uint64_t read_bytes, hit_bytes;
     uint64_t drops, drop_bytes;    /* bricks dropped (victims and refusals) */
+    uint64_t skips, skip_bytes;    /* reads past the page cache (pagekeep_skip) */
     size_t bytes, budget;          /* held now; the budget */
 };
 
@@ -63,6 +64,19 @@ void pagekeep_frame_begin(struct pagekeep *k);
  * victims that make room for it are dropped; a brick larger than the
  * budget, or one whose record cannot be allocated, is dropped itself. */
 int pagekeep_read(struct pagekeep *k, int64_t id, size_t size);
+/* Direct reads.  1 when a read of brick id (size bytes) through the page
+ * cache is worth keeping: the ledger holds it, or it fits, or the first
+ * victim it would evict is stale or overdue (cachepol_is_old: most likely
+ * out of the view).  0 when the brick would only take the streaming slot
+ * -- evicted by the next read, its pages dropped behind it -- so that a
+ * read past the page cache (O_DIRECT) gets the same pictures and keeps the
+ * same bricks without the page cache's costs; the caller then reports it
+ * with pagekeep_skip() instead of pagekeep_read().  No change to the
+ * order. */
+int pagekeep_admits(const struct pagekeep *k, int64_t id, size_t size);
+/* A brick of size bytes was read past the page cache: counted in reads
+ * and skips, held nowhere. */
+void pagekeep_skip(struct pagekeep *k, size_t size);
 /* 1 when the ledger holds id (no change to the order). */
 int pagekeep_holds(const struct pagekeep *k, int64_t id);
 void pagekeep_get_stats(const struct pagekeep *k, struct pagekeep_stats *st);

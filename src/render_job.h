@@ -62,6 +62,7 @@ struct args {
     int node_read;           /* --node-read on|off */
     int page_auto;           /* --page-mem auto (the default) */
     size_t page_mem;         /* --page-mem SIZE; 0: off */
+    int direct_io;           /* --direct-io: reader threads, 0 = off */
     enum store_scalar opacity_from;  /* colour stores: the TF's scalar */
 };
 

@@ -23,6 +23,7 @@
 #include "image.h"
 #include "pagekeep.h"
 #include "path.h"
+#include "reader.h"
 #include "render.h"
 #include "scene.h"
 #include "stats.h"
@@ -36,6 +37,9 @@
 #include <string.h>
 #include <sys/resource.h>
 #include <unistd.h>
+
+/* --direct-io on: reader threads a rank */
+#define DIRECT_IO_THREADS 4
 
 static void usage(FILE *f)
 {
@@ -114,6 +118,10 @@ static void usage(FILE *f)
         "                       3/4 of what MemAvailable leaves after the node's ranks'\n"
         "                       --ram-mem and --device-mem, shared by them; off: the\n"
         "                       kernel's own policy (default auto)\n"
+        "  --direct-io on|off|N  read the shard bricks the page-cache budget would not\n"
+        "                       keep past the page cache (O_DIRECT), on N reader threads\n"
+        "                       a rank (on: %d) that read a tile's bricks ahead of need;\n"
+        "                       off: every read through the page cache (default off)\n"
         "  --device N           OpenCL device index (default: $BRICKWALL_DEVICE, else 0)\n"
         "  --device-bricks M    image, buffer or auto (default auto: buffer on CPUs)\n"
         "  --device-mem SIZE    device brick cache budget (default 512M)\n"
@@ -128,7 +136,7 @@ static void usage(FILE *f)
         "  --stats FILE.csv     one row per rank and frame\n"
         "  --log-dir DIR        per-rank logs DIR/rank_N.log\n"
         "  --quiet              no per-frame summary\n"
-        "  -h, --help           this text\n");
+        "  -h, --help           this text\n", DIRECT_IO_THREADS);
 }
 
 static int parse_args(int argc, char **argv, struct args *a)
@@ -139,7 +147,7 @@ static int parse_args(int argc, char **argv, struct args *a)
            O_LOD, O_PROG, O_CLIPBOX, O_CLIPPLANE, O_CONTROL, O_MOTION, O_FBUDGET, O_PATH,
            O_HTTP, O_CLASSIFY, O_JITTER, O_WINDOW, O_DISPLAY,
            O_HTTP_TOKEN, O_PREFETCH, O_READAHEAD, O_NODE_READ, O_OPACITY_FROM, O_OPUNIT,
-           O_PAGE_MEM };
+           O_PAGE_MEM, O_DIRECT_IO };
     static const struct option opts[] = {
         {"store", 1, 0, O_STORE}, {"wall", 1, 0, O_WALL}, {"camera", 1, 0, O_CAMERA},
         {"tf", 1, 0, O_TF}, {"out", 1, 0, O_OUT}, {"frames", 1, 0, O_FRAMES}, {"max-frames", 1, 0, O_MAXF},
@@ -159,6 +167,7 @@ static int parse_args(int argc, char **argv, struct args *a)
         {"display", 0, 0, O_DISPLAY}, {"http-token", 1, 0, O_HTTP_TOKEN},
         {"prefetch", 1, 0, O_PREFETCH}, {"readahead", 1, 0, O_READAHEAD},
         {"node-read", 1, 0, O_NODE_READ}, {"page-mem", 1, 0, O_PAGE_MEM},
+        {"direct-io", 1, 0, O_DIRECT_IO},
         {"opacity-from", 1, 0, O_OPACITY_FROM},
         {"opacity-unit", 1, 0, O_OPUNIT},
         {"help", 0, 0, 'h'}, {0, 0, 0, 0}};
@@ -324,6 +333,18 @@ static int parse_args(int argc, char **argv, struct args *a)
                 return bw_error(BW_EARG, "--node-read: bad value '%s' (on or off)", optarg);
             a->node_read = !strcmp(optarg, "on");
             break;
+        case O_DIRECT_IO: {
+            char *end;
+            long n = strtol(optarg, &end, 10);
+            if (!strcmp(optarg, "on") || !strcmp(optarg, "off"))
+                a->direct_io = !strcmp(optarg, "on") ? DIRECT_IO_THREADS : 0;
+            else if (end != optarg && !*end && n >= 1 && n <= READER_MAX_THREADS)
+                a->direct_io = (int)n;
+            else
+                return bw_error(BW_EARG, "--direct-io: bad value '%s' (on, off, or reader "
+                                "threads 1-%d)", optarg, READER_MAX_THREADS);
+            break;
+        }
         case O_OPACITY_FROM:
             if (store_scalar_parse(optarg, &a->opacity_from) < 0)
                 return bw_error(BW_EARG, "--opacity-from: bad value '%s' (luminance, r, g, b "
@@ -550,7 +571,8 @@ static int setup_render(struct job *j)
     if (have_remote && a->node_read && (rc = node_reads(j)) < 0)
         return rc;
     j->page_budget = page_budget(j);
-    if ((rc = fetcher_set_page_budget(j->fetch, j->page_budget)) < 0)
+    if ((rc = fetcher_set_page_budget(j->fetch, j->page_budget)) < 0 ||
+        (rc = fetcher_set_direct(j->fetch, a->direct_io)) < 0)
         return rc;
     /* prefetch: one predicted brick between brick launches */
     fetcher_set_prefetch_per_poll(j->fetch, a->prefetch ? 1 : 0);
@@ -838,6 +860,7 @@ int job_render_pass(struct job *j, int frame, const struct view *v, int pass, in
     r.device_hit_bytes = st.dev_hit_bytes;
     r.ram_hit_bytes = (int64_t)(f1.ram_hit_bytes - f0.ram_hit_bytes);
     r.page_hit_bytes = (int64_t)(f1.page_hit_bytes - f0.page_hit_bytes);
+    r.direct_bytes = (int64_t)(f1.direct_bytes - f0.direct_bytes);
     r.prefetch_bytes = (int64_t)(f1.prefetch_bytes - f0.prefetch_bytes);
     r.prefetch_used_bytes = (int64_t)(f1.prefetch_used_bytes - f0.prefetch_used_bytes);
     /* the hint thread runs on its own: what it hinted since the last row */

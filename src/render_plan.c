@@ -56,11 +56,13 @@ static int hint_cmp(const void *a, const void *b)
 
 /* Appends id at walk index k to the hints unless no owner need read it
  * (replicated, or cached here: in the device or the RAM cache now, or in
- * pages the page-cache ledger keeps). */
+ * pages the page-cache ledger keeps; or read here ahead of need, with
+ * direct reads on). */
 static int add_hint(struct job *j, int64_t id, double k)
 {
     const struct store_brick *b = store_brick(j->s, id);
-    if (!b || b->shard < 0 || renderer_has(j->r, id) || fetcher_has(j->fetch, id))
+    if (!b || b->shard < 0 || renderer_has(j->r, id) || fetcher_has(j->fetch, id) ||
+        fetcher_reads_itself(j->fetch, id))
         return 0;
     if (bw_grow(&j->hint, &j->hint_cap, j->nhint + 1, sizeof *j->hint, 1024) < 0)
         return bw_error(BW_ENOMEM, "no memory to plan readahead");

@@ -91,7 +91,9 @@
       "since the last row (--readahead)")                                                   \
     X(PAGE_HIT_BYTES, page_hit_bytes, I64, SUM, STATS_FMT_I64,                              \
       "of disk_bytes: bytes the page-cache budget had kept from an earlier read (--page-mem): " \
-      "read from memory, not the disk")
+      "read from memory, not the disk")                                                    \
+    X(DIRECT_BYTES, direct_bytes, I64, SUM, STATS_FMT_I64,                                  \
+      "of disk_bytes: bytes read past the page cache (--direct-io)")
 
 enum stats_type { STATS_I64, STATS_F64 };
 enum stats_sum { STATS_NONE, STATS_SUM, STATS_MAX };

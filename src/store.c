@@ -127,9 +127,11 @@ struct store {
     int nshards;
     char **shard_path;
     int *shard_fd;                  /* -1 = not open */
+    int *direct_fd;                 /* O_DIRECT, opened with shard_fd; -1 = none */
     const unsigned char **shard_map;
     size_t *shard_len;
     int hinted;                     /* store_set_hinted */
+    int direct;                     /* store_set_direct */
 };
 
 static uint32_t stored_max(enum bw_type t) { return t == BW_U16 ? 65535u : 255u; }
@@ -543,14 +545,15 @@ struct store *store_open(const char *dir)
 
     s->shard_path = calloc((size_t)s->nshards, sizeof *s->shard_path);
     s->shard_fd = malloc(sizeof *s->shard_fd * (size_t)s->nshards);
+    s->direct_fd = malloc(sizeof *s->direct_fd * (size_t)s->nshards);
     s->shard_map = calloc((size_t)s->nshards, sizeof *s->shard_map);
     s->shard_len = calloc((size_t)s->nshards, sizeof *s->shard_len);
-    if (!s->shard_path || !s->shard_fd || !s->shard_map || !s->shard_len) {
+    if (!s->shard_path || !s->shard_fd || !s->direct_fd || !s->shard_map || !s->shard_len) {
         bw_error(BW_ENOMEM, "%s: no memory for shard table", dir);
         goto fail;
     }
     for (int k = 0; k < s->nshards; k++)
-        s->shard_fd[k] = -1;
+        s->shard_fd[k] = s->direct_fd[k] = -1;
 
     if (slurp(cpath, &s->coarse, &s->coarse_len) < 0)
         goto fail;
@@ -583,11 +586,14 @@ void store_close(struct store *s)
             munmap((void *)s->shard_map[k], s->shard_len[k]);
         if (s->shard_fd[k] >= 0)
             close(s->shard_fd[k]);
+        if (s->direct_fd && s->direct_fd[k] >= 0)
+            close(s->direct_fd[k]);
         if (s->shard_path)
             free(s->shard_path[k]);
     }
     free(s->shard_path);
     free(s->shard_fd);
+    free(s->direct_fd);
     free(s->shard_map);
     free(s->shard_len);
     free(s->coarse);
@@ -710,10 +716,20 @@ int store_set_shard_path(struct store *s, int shard, const char *path)
 static void hint_shard(struct store *s, int k)
 {
     if (s->shard_fd[k] >= 0)
-        (void)posix_fadvise(s->shard_fd[k], 0, 0, s->hinted ? POSIX_FADV_RANDOM : POSIX_FADV_NORMAL);
+        (void)posix_fadvise(s->shard_fd[k], 0, 0,
+                            s->hinted || s->direct ? POSIX_FADV_RANDOM : POSIX_FADV_NORMAL);
     if (s->shard_map[k])
         (void)madvise((void *)s->shard_map[k], s->shard_len[k],
                       s->hinted ? MADV_RANDOM : MADV_NORMAL);
+}
+
+/* Opens open shard k's file again for direct reads (store_set_direct); a
+ * file system without O_DIRECT (tmpfs) leaves -1, and those reads go
+ * through the page cache. */
+static void open_direct(struct store *s, int k)
+{
+    if (s->direct_fd[k] < 0)
+        s->direct_fd[k] = open(s->shard_path[k], O_RDONLY | O_CLOEXEC | O_DIRECT);
 }
 
 int store_open_shard(struct store *s, int shard)
@@ -740,9 +756,21 @@ int store_open_shard(struct store *s, int shard)
     }
     s->shard_fd[shard] = fd;
     s->shard_len[shard] = (size_t)st.st_size;
-    if (s->hinted)
+    if (s->direct)
+        open_direct(s, shard);
+    if (s->hinted || s->direct)
         hint_shard(s, shard);
     return 0;
+}
+
+void store_set_direct(struct store *s, int on)
+{
+    s->direct = on != 0;
+    for (int k = 0; k < s->nshards; k++) {
+        if (s->direct && s->shard_fd[k] >= 0)
+            open_direct(s, k);
+        hint_shard(s, k);
+    }
 }
 
 void store_set_hinted(struct store *s, int on)
@@ -826,6 +854,57 @@ int store_read_brick(struct store *s, int64_t id, void *buf, size_t bufsize)
                        s->shard_path[b->shard])) < 0)
         return rc;
     return store_check_brick(s, id, buf);
+}
+
+int store_read_brick_direct(struct store *s, int64_t id, void *buf, size_t bufsize,
+                            void *bounce, size_t bounce_size)
+{
+    const struct store_brick *b = store_brick(s, id);
+    if (!b || b->shard == STORE_REPLICATED || s->shard_fd[b->shard] < 0 ||
+        s->direct_fd[b->shard] < 0)
+        return store_read_brick(s, id, buf, bufsize);
+    if (bufsize < b->size)
+        return bw_error(BW_EARG, "brick %lld: buffer of %zu bytes, needs %llu", (long long)id,
+                        bufsize, (unsigned long long)b->size);
+    uint64_t lo = b->offset / STORE_DIRECT_ALIGN * STORE_DIRECT_ALIGN;
+    uint64_t hi = (b->offset + b->size + STORE_DIRECT_ALIGN - 1) / STORE_DIRECT_ALIGN *
+                  STORE_DIRECT_ALIGN;
+    if ((uintptr_t)bounce % STORE_DIRECT_ALIGN != 0 || bounce_size < hi - lo)
+        return bw_error(BW_EARG, "brick %lld: direct read needs %llu aligned bytes, bounce "
+                        "buffer has %zu", (long long)id, (unsigned long long)(hi - lo),
+                        bounce_size);
+    const char *path = s->shard_path[b->shard];
+    uint64_t need = b->offset + b->size - lo, got = 0;
+    while (got < need) {
+        ssize_t r = pread(s->direct_fd[b->shard], (char *)bounce + got, (size_t)(hi - lo - got),
+                          (off_t)(lo + got));
+        if (r < 0 && errno == EINTR)
+            continue;
+        if (r < 0 && errno == EINVAL)   /* refused after all: the page cache */
+            return store_read_brick(s, id, buf, bufsize);
+        if (r < 0)
+            return bw_error(BW_EIO, "%s: direct read of %llu bytes at offset %llu failed: %s",
+                            path, (unsigned long long)(hi - lo - got),
+                            (unsigned long long)(lo + got), strerror(errno));
+        if (r == 0)
+            return bw_error(BW_EFORMAT, "%s: truncated: needs %llu more bytes at offset %llu",
+                            path, (unsigned long long)(need - got),
+                            (unsigned long long)(lo + got));
+        got += (uint64_t)r;
+        if (got % STORE_DIRECT_ALIGN != 0 && got < need)   /* a short read mid-file */
+            return store_read_brick(s, id, buf, bufsize);
+    }
+    memcpy(buf, (char *)bounce + (b->offset - lo), (size_t)b->size);
+    return store_check_brick(s, id, buf);
+}
+
+size_t store_direct_bounce_size(const struct store *s)
+{
+    size_t m = 0;
+    for (int64_t i = 0; i < s->lay.nbricks; i++)
+        if (s->bricks[i].shard != STORE_REPLICATED && s->bricks[i].size > m)
+            m = (size_t)s->bricks[i].size;
+    return m + 2 * STORE_DIRECT_ALIGN;
 }
 
 void store_drop_brick(struct store *s, int64_t id)

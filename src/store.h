@@ -164,6 +164,32 @@ int store_read_brick(struct store *s, int64_t id, void *buf, size_t bufsize);
 /* Checks a payload against brick id's CRC: 0 or -BW_ECHECKSUM (the message
  * as store_read_brick's). */
 int store_check_brick(const struct store *s, int64_t id, const void *buf);
+/* Direct reads (O_DIRECT): the disk's bytes land in the caller's memory
+ * without passing through the page cache, so they cost the kernel no page
+ * allocation, reclaim or copy.  On this machine buffered reads of a
+ * streaming frame cost about a CPU-second of system time a GB
+ * (perf/RESULTS.md, out of core: direct reads).  Reads are aligned to
+ * STORE_DIRECT_ALIGN bytes, so they go through `bounce` (aligned to it,
+ * at least store_direct_bounce_size() bytes) and are copied into buf.
+ * Otherwise as store_read_brick, whose path is taken for a replicated
+ * brick, a shard whose file refused O_DIRECT (tmpfs), or a read the file
+ * system refuses (EINVAL), or a store without store_set_direct().  The
+ * shard must be open (store_open_shard): then this only reads the store's
+ * tables, so threads may call it at once with bounce buffers of their
+ * own. */
+#define STORE_DIRECT_ALIGN 4096
+int store_read_brick_direct(struct store *s, int64_t id, void *buf, size_t bufsize,
+                            void *bounce, size_t bounce_size);
+/* Bytes a bounce buffer needs for any sharded brick of s. */
+size_t store_direct_bounce_size(const struct store *s);
+/* On: shard files are also opened for direct reads (now and when opened
+ * later), and the kernel's readahead is off on their buffered reads
+ * (POSIX_FADV_RANDOM, as store_set_hinted does, but not on their
+ * mappings): a brick read through the page cache beside direct reads is
+ * one the caller means to keep there, and costs its own bytes only, not a
+ * read-around that the caller does not account for.  Off: no new direct
+ * opens, and the buffered reads as store_set_hinted leaves them. */
+void store_set_direct(struct store *s, int on);
 /* Asks the kernel to drop the page-cache pages of sharded brick id's bytes
  * from its open shard file (posix_fadvise DONTNEED: clean pages nobody maps
  * go at once; mapped ones stay).  For the page-cache ledger (pagekeep.h).

@@ -56,10 +56,12 @@ mkdir -p "$T/local/0" "$T/local/1" "$T/local/2" "$T/idx"
 cp "$T/s8/index.bwi" "$T/s8/coarse.bwd" "$T/idx/"
 for k in 0 1 2 3 4 5 6 7; do cp "$T/s8/shard-000$k.bwd" "$T/local/$((k % 3))/"; done
 # With node reads a rank finds another's shard under that rank's %r: no
-# Get, no fallback line on stderr.
+# Get, no fallback line on stderr, and the bricks came from the shards
+# (rows present, disk_reads > 0: a missing column or an empty file fails).
 if run 3 $R --store "$T/idx" --shard-dir "$T/local/%r" --stats "$T/local.csv" --out "$T/local_out" > "$T/local.log" 2>&1 &&
    same "$T/local_out" && [ ! -s "$T/local.log" ] &&
-   [ "$(sh tools/csvcol.sh "$T/local.csv" remote_gets | awk '{g += $1} END {print g + 0}')" = 0 ]; then
+   [ "$(sh tools/csvcol.sh "$T/local.csv" remote_gets disk_reads |
+        awk -F, '{g += $1; d += $2} END {print NR > 0 && g == 0 && d > 0 ? "ok" : "no"}')" = ok ]; then
   ok "--shard-dir per rank (%r): identical, every shard read from its owner's directory"
 else
   bad "--shard-dir per rank"; tail -5 "$T/local.log"

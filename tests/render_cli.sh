@@ -16,7 +16,7 @@ help=$($R --help); rc=$?
 missing=""
 for o in --store --wall --camera --tf --tf-rescale --out --frames --max-frames --level --sampling \
          --ert --no-empty-skip --device --device-bricks --device-mem --ram-mem --shard-dir --png16 \
-         --exr --mosaic --mosaic-bezels --background --stats --log-dir --page-mem; do
+         --exr --mosaic --mosaic-bezels --background --stats --log-dir --page-mem --direct-io; do
   printf '%s' "$help" | grep -q -- "$o" || missing="$missing $o"
 done
 [ $rc -eq 0 ] && [ -z "$missing" ] && ok "--help lists every option" || bad "--help (rc=$rc) missing:$missing"
@@ -38,6 +38,8 @@ expect_fail "bad tf" "nosuch.json" --store "$T/ml" --out "$T/x" --tf "$T/nosuch.
 expect_fail "bad orbit" "azimuth" --store "$T/ml" --out "$T/x" --camera orbit:azimuth=abc
 expect_fail "bad --page-mem" "--page-mem: bad value 'lots'" --store "$T/ml" --out "$T/x" --page-mem lots
 expect_fail "--page-mem 0" "--page-mem: bad value '0'" --store "$T/ml" --out "$T/x" --page-mem 0
+expect_fail "bad --direct-io" "--direct-io: bad value 'fast'" --store "$T/ml" --out "$T/x" --direct-io fast
+expect_fail "--direct-io 17" "--direct-io: bad value '17'" --store "$T/ml" --out "$T/x" --direct-io 17
 [ -e "$T/x" ] && [ -n "$(ls "$T/x" 2>/dev/null)" ] && bad "something was rendered despite errors"
 BRICKWALL_DEVICE=nope $R --store "$T/ml" --out "$T/x6" > /dev/null 2> "$T/dev.err"
 [ $? -eq 1 ] && grep -q BRICKWALL_DEVICE "$T/dev.err" && ok "BRICKWALL_DEVICE=nope refused" || bad "BRICKWALL_DEVICE=nope: $(cat "$T/dev.err")"

@@ -9,6 +9,11 @@
  * cancelled; it takes free budget only, and nothing while frames evict.
  * Owner readahead: exactly the planned bytes are hinted, each brick once,
  * a window ahead of the position; hinted access reads the same bytes.
+ * Direct reads: every brick's bytes as the page cache gives them, with its
+ * pages left out of the page cache; a tile's list read ahead on the
+ * reader's threads, in order, the pipeline as deep as promised, a damaged
+ * brick stood in for as without them; with the page-cache ledger, the
+ * bricks it keeps through the page cache and the rest past it.
  *
  * The store: demo 48^3 in bricks of 16 (3 levels: 1, 8 and 64 bricks), the
  * root alone in coarse.bwd, the rest in 3 shards.
@@ -25,10 +30,13 @@
 
 #include "fetch.h"
 #include "prep.h"
+#include "pagekeep.h"
 #include "readahead.h"
+#include "reader.h"
 #include "store.h"
 
 #include <fcntl.h>
+#include <sys/mman.h>
 #include <unistd.h>
 
 static char dir[256];
@@ -221,6 +229,288 @@ static void test_local_damage_stands_in_from_ancestors(void **state)
     flip(s, a, 17);
     flip(s, pa, 3);
     flip(s, b, store_brick(s, b)->size - 1);
+    store_close(s);
+}
+
+/* Pages wholly inside brick id's bytes that are in the page cache
+ * (mincore on a fresh mapping), and how many there are (*npages > 0: the
+ * pages at its ends may hold a neighbour's bytes too, and are not
+ * counted). */
+static int resident_pages(struct store *s, int64_t id, int *npages)
+{
+    const struct store_brick *b = store_brick(s, id);
+    uint64_t pg = (uint64_t)sysconf(_SC_PAGESIZE);
+    int fd = open(store_brick_file(s, id), O_RDONLY);
+    assert_true(fd >= 0);
+    uint64_t lo = (b->offset + pg - 1) / pg * pg, hi = (b->offset + b->size) / pg * pg;
+    assert_true(hi > lo);
+    size_t len = (size_t)(hi - lo);
+    void *m = mmap(NULL, len, PROT_READ, MAP_SHARED, fd, (off_t)lo);
+    assert_true(m != MAP_FAILED);
+    *npages = (int)(len / pg);
+    unsigned char vec[64];
+    assert_true(*npages <= 64);
+    assert_int_equal(mincore(m, len, vec), 0);
+    int n = 0;
+    for (int i = 0; i < *npages; i++)
+        n += vec[i] & 1;
+    munmap(m, len);
+    close(fd);
+    return n;
+}
+
+/* Drops every page of the store's shard files from the page cache (after
+ * writing back the ones a flip() left dirty). */
+static void drop_shards(struct store *s)
+{
+    for (int k = 0; k < store_meta(s)->nshards; k++) {
+        char p[300];
+        snprintf(p, sizeof p, "%s/shard-%04d.bwd", dir, k);
+        int fd = open(p, O_RDONLY);
+        assert_true(fd >= 0);
+        assert_int_equal(fsync(fd), 0);
+        assert_int_equal(posix_fadvise(fd, 0, 0, POSIX_FADV_DONTNEED), 0);
+        close(fd);
+    }
+}
+
+/* store_read_brick_direct: every sharded brick's bytes as store_read_brick
+ * gives them, from unaligned offsets through an aligned bounce buffer;
+ * a bounce buffer misaligned or too small is refused; where the file
+ * system takes O_DIRECT the brick's pages stay out of the page cache
+ * (where it does not, the read falls back to the page cache: they are
+ * in). */
+static void test_direct_reads(void **state)
+{
+    (void)state;
+    struct store *s = store_open(dir);
+    assert_non_null(s);
+    store_set_direct(s, 1);
+    size_t bsz = store_direct_bounce_size(s);
+    unsigned char *bounce = aligned_alloc(STORE_DIRECT_ALIGN, (bsz + 2 * STORE_DIRECT_ALIGN) /
+                                          STORE_DIRECT_ALIGN * STORE_DIRECT_ALIGN);
+    size_t largest = 0;
+    for (int64_t id = 0; id < store_layout(s)->nbricks; id++)
+        largest = store_brick(s, id)->size > largest ? store_brick(s, id)->size : largest;
+    unsigned char *got = malloc(largest), *want = malloc(largest);
+    assert_non_null(bounce);
+    assert_non_null(got);
+    assert_non_null(want);
+    int unaligned = 0, nsharded = 0;
+    for (int64_t id = 0; id < store_layout(s)->nbricks; id++) {
+        const struct store_brick *b = store_brick(s, id);
+        assert_int_equal(store_read_brick(s, id, want, largest), 0);
+        memset(got, 0xA5, largest);
+        assert_int_equal(store_read_brick_direct(s, id, got, largest, bounce, bsz), 0);
+        assert_memory_equal(got, want, b->size);
+        unaligned += b->offset % STORE_DIRECT_ALIGN != 0;
+        nsharded += b->shard >= 0;
+    }
+    assert_true(unaligned > 0 && nsharded > 20);
+    int64_t id = -1;   /* a full-size one, with whole pages of its own */
+    for (int k = 0; id < 0; k++)
+        if (store_brick(s, finest_brick(s, k))->size >= 2 * (uint64_t)sysconf(_SC_PAGESIZE))
+            id = finest_brick(s, k);
+    assert_int_equal(store_read_brick_direct(s, id, got, largest, bounce + 8, bsz),
+                     -BW_EARG);
+    assert_int_equal(store_read_brick_direct(s, id, got, largest, bounce, 100), -BW_EARG);
+    /* the page cache: dropped, read direct, read through it */
+    char p[300];
+    snprintf(p, sizeof p, "%s", store_brick_file(s, id));
+    int dfd = open(p, O_RDONLY | O_DIRECT);
+    int direct_ok = dfd >= 0;
+    if (dfd >= 0)
+        close(dfd);
+    drop_shards(s);
+    int npages = 0;
+    assert_int_equal(resident_pages(s, id, &npages), 0);
+    assert_int_equal(store_read_brick_direct(s, id, got, largest, bounce, bsz), 0);
+    assert_int_equal(resident_pages(s, id, &npages), direct_ok ? 0 : npages);
+    assert_int_equal(store_read_brick(s, id, got, largest), 0);
+    assert_int_equal(resident_pages(s, id, &npages), npages);
+    print_message("direct reads: O_DIRECT %s on %s\n", direct_ok ? "taken" : "refused (fallback)",
+                  dir);
+    free(bounce);
+    free(got);
+    free(want);
+    store_close(s);
+}
+
+/* The tile's list read ahead on 2 reader threads, direct: FETCH_AHEAD (8)
+ * reads start with the list, each acquire gets the store's bytes, every
+ * byte read is counted as direct (no ledger), and a damaged brick in the
+ * list is reported once and stood in for by its parent. */
+static void test_reader_pipeline(void **state)
+{
+    (void)state;
+    struct store *s = store_open(dir);
+    assert_non_null(s);
+    const struct oct_layout *lay = store_layout(s);
+    const struct oct_level *lv = &lay->level[lay->nlevels - 1];
+    int64_t ids[64], n = 0, bytes = 0;
+    size_t largest = 0;
+    for (int64_t i = lv->count - 1; i >= 0 && n < 64; i--)   /* against the file order */
+        if (store_brick(s, lv->first + i)->shard >= 0) {
+            const struct store_brick *b = store_brick(s, lv->first + i);
+            ids[n++] = lv->first + i;
+            bytes += (int64_t)b->size;
+            largest = b->size > largest ? b->size : largest;
+        }
+    assert_true(n > 20);
+    int64_t bad = ids[13], parent = oct_parent(lay, bad);
+    flip(s, bad, 5);
+    struct fetcher *f = fetcher_create(s, 16u << 20, NULL);
+    assert_non_null(f);
+    assert_int_equal(fetcher_set_direct(f, 2), 0);
+    assert_true(fetcher_reads_itself(f, ids[0]));
+    assert_false(fetcher_reads_itself(f, 0));   /* the root: replicated */
+    struct brick_source src;
+    fetcher_source(f, &src);
+    struct fetch_stats st;
+    src.prefetch(src.ctx, ids, n);
+    fetcher_get_stats(f, &st);
+    assert_int_equal(st.local_reads, 8);   /* started, not yet waited for */
+    unsigned char *want = malloc(largest);
+    assert_non_null(want);
+    capture_begin();
+    for (int64_t i = 0; i < n; i++) {
+        const void *p = src.acquire(src.ctx, ids[i]);
+        if (ids[i] == bad) {
+            assert_null(p);
+            continue;
+        }
+        assert_non_null(p);
+        const struct store_brick *b = store_brick(s, ids[i]);
+        assert_int_equal(store_read_brick(s, ids[i], want, b->size), 0);
+        assert_memory_equal(p, want, b->size);
+        src.release(src.ctx, ids[i]);
+    }
+    char *text = capture_end();
+    int64_t anc = -5;
+    assert_int_equal(src.stand_in(src.ctx, bad, &anc), 0);
+    assert_int_equal(anc, parent);
+    char what[64];
+    snprintf(what, sizeof what, "drawn from ancestor %lld level 1", (long long)parent);
+    assert_int_equal(count_lines(text), 1);
+    expect_line(text, s, bad, "local read", what);
+    free(text);
+    fetcher_get_stats(f, &st);
+    /* every brick of the list once, and the parent, read when standing in */
+    int64_t all = bytes + (int64_t)store_brick(s, parent)->size;
+    assert_int_equal(st.local_reads, n + 1);
+    assert_int_equal(st.local_bytes, all);
+    assert_int_equal(st.direct_bytes, all);
+    assert_int_equal(st.corrupt_bricks, 1);
+    fetcher_destroy(f);
+    free(want);
+    flip(s, bad, 5);
+    store_close(s);
+}
+
+/* The reader alone: its slots bound what is in flight, reads land whole,
+ * through the page cache or past it. */
+static void test_reader_slots(void **state)
+{
+    (void)state;
+    struct store *s = store_open(dir);
+    assert_non_null(s);
+    int64_t a = finest_brick(s, 3), b = finest_brick(s, 30), c = finest_brick(s, 50);
+    for (int64_t id = 0; id < store_layout(s)->nbricks; id++)
+        if (store_brick(s, id)->shard >= 0)
+            assert_int_equal(store_open_shard(s, store_brick(s, id)->shard), 0);
+    assert_null(reader_create(s, 0, 4));
+    assert_null(reader_create(s, 1, READER_MAX_SLOTS + 1));
+    struct reader *r = reader_create(s, 1, 2);
+    assert_non_null(r);
+    size_t n = 0;   /* room for the largest brick */
+    for (int64_t id = 0; id < store_layout(s)->nbricks; id++)
+        n = store_brick(s, id)->size > n ? store_brick(s, id)->size : n;
+    unsigned char *buf = malloc(3 * n), *want = malloc(n);
+    assert_non_null(buf);
+    assert_non_null(want);
+    int ha = reader_start(r, a, buf, n, 0), hb = reader_start(r, b, buf + n, n, 1);
+    assert_true(ha >= 0 && hb >= 0 && ha != hb);
+    assert_int_equal(reader_start(r, c, buf + 2 * n, n, 1), -BW_ERANGE);
+    assert_int_equal(reader_wait(r, hb), 0);
+    assert_int_equal(reader_wait(r, hb), -BW_EARG);   /* given back */
+    int hc = reader_start(r, c, buf + 2 * n, n, 1);
+    assert_true(hc >= 0);
+    assert_int_equal(reader_wait(r, ha), 0);
+    assert_int_equal(reader_wait(r, hc), 0);
+    int64_t got[3] = {a, b, c};
+    for (int k = 0; k < 3; k++) {
+        assert_int_equal(store_read_brick(s, got[k], want, n), 0);
+        assert_memory_equal(buf + (size_t)k * n, want, store_brick(s, got[k])->size);
+    }
+    /* a damaged brick, either way: the CRC's failure and its message */
+    flip(s, a, 9);
+    for (int direct = 0; direct < 2; direct++) {
+        ha = reader_start(r, a, buf, n, direct);
+        assert_int_equal(reader_wait(r, ha), -BW_ECHECKSUM);
+        assert_non_null(strstr(bw_errmsg(), "CRC"));
+    }
+    flip(s, a, 9);
+    reader_destroy(r);
+    free(buf);
+    free(want);
+    store_close(s);
+}
+
+/* Direct reads with the page-cache ledger, on demand: a RAM cache of one
+ * brick, a ledger of 5, a walk over 20 full-size finest bricks (the store's
+ * bricks are cropped at the volume's faces) twice.  The first frame reads
+ * the 5 that fit through the page cache and 15 past it; the second finds
+ * those 5 kept (page hits) and reads the other 15 past the page cache
+ * again, and their pages are not in it. */
+static void test_direct_with_ledger(void **state)
+{
+    (void)state;
+    struct store *s = store_open(dir);
+    assert_non_null(s);
+    const struct oct_layout *lay = store_layout(s);
+    const struct oct_level *lv = &lay->level[lay->nlevels - 1];
+    int64_t ids[20];
+    int n = 0;
+    uint64_t size = 0;
+    for (int64_t i = 0; i < lv->count; i++)
+        size = store_brick(s, lv->first + i)->size > size ? store_brick(s, lv->first + i)->size
+                                                           : size;
+    for (int64_t i = 0; i < lv->count && n < 20; i++)
+        if (store_brick(s, lv->first + i)->size == size)
+            ids[n++] = lv->first + i;
+    assert_int_equal(n, 20);
+    struct fetcher *f = fetcher_create(s, (size_t)size, NULL);
+    assert_non_null(f);
+    assert_int_equal(fetcher_set_page_budget(f, 5 * (size_t)size), 0);
+    assert_int_equal(fetcher_set_direct(f, 1), 0);
+    struct brick_source src;
+    fetcher_source(f, &src);
+    struct fetch_stats a, b;
+    drop_shards(s);
+    for (int frame = 0; frame < 2; frame++) {
+        fetcher_frame_begin(f);
+        fetcher_get_stats(f, &a);
+        for (int i = 0; i < n; i++) {
+            assert_non_null(src.acquire(src.ctx, ids[i]));
+            src.release(src.ctx, ids[i]);
+        }
+        fetcher_get_stats(f, &b);
+        assert_int_equal(b.local_bytes - a.local_bytes, 20 * size);
+        assert_int_equal(b.direct_bytes - a.direct_bytes, 15 * size);
+        assert_int_equal(b.page_hit_bytes - a.page_hit_bytes, frame == 0 ? 0 : 5 * size);
+    }
+    for (int i = 0; i < 5; i++)
+        assert_true(fetcher_has(f, ids[i]));
+    for (int i = 5; i < 19; i++) {   /* the last may be in the RAM cache */
+        int npages;
+        assert_false(fetcher_has(f, ids[i]));
+        assert_int_equal(resident_pages(s, ids[i], &npages), 0);
+    }
+    for (int i = 0; i < 5; i++) {
+        int npages, in = resident_pages(s, ids[i], &npages);
+        assert_int_equal(in, npages);
+    }
+    fetcher_destroy(f);
     store_close(s);
 }
 
@@ -643,6 +933,10 @@ int main(void)
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(test_local_damage_stands_in_from_ancestors),
         cmocka_unit_test(test_damaged_root_has_no_stand_in),
+        cmocka_unit_test(test_direct_reads),
+        cmocka_unit_test(test_reader_pipeline),
+        cmocka_unit_test(test_reader_slots),
+        cmocka_unit_test(test_direct_with_ledger),
         cmocka_unit_test(test_remote_damage),
         cmocka_unit_test(test_prefetch_and_cancel),
         cmocka_unit_test(test_prefetch_spares_the_frames_bricks),

@@ -171,6 +171,109 @@ static void test_stats_match_drops(void **state)
     pagekeep_destroy(k);
 }
 
+/* Direct reads ask first (pagekeep_admits): a brick that fits, or would
+ * evict a stale one, or is held, is worth the page cache; one that would
+ * only take the streaming slot is not, and its skip is counted and held
+ * nowhere. */
+static void test_admits(void **state)
+{
+    (void)state;
+    struct drops d = {{0}, 0};
+    struct pagekeep *k = pagekeep_create(NB, 250, on_drop, &d);
+    assert_non_null(k);
+    assert_true(pagekeep_admits(k, 1, 100));
+    pagekeep_read(k, 1, 100);
+    assert_true(pagekeep_admits(k, 2, 100));
+    pagekeep_read(k, 2, 100);
+    assert_false(pagekeep_admits(k, 3, 100));   /* would evict 2, read just now */
+    assert_false(pagekeep_admits(k, 4, 300));   /* larger than the budget */
+    assert_true(pagekeep_admits(k, 1, 100));    /* held */
+    pagekeep_skip(k, 100);
+    assert_false(pagekeep_holds(k, 3));
+    struct pagekeep_stats st;
+    pagekeep_get_stats(k, &st);
+    assert_int_equal(st.reads, 3);
+    assert_int_equal(st.read_bytes, 300);
+    assert_int_equal(st.skips, 1);
+    assert_int_equal(st.skip_bytes, 100);
+    assert_int_equal(st.bytes, 200);
+    assert_int_equal(d.total, 0);
+    /* two frames on, 1 and 2 are stale: a new brick may take their room */
+    pagekeep_frame_begin(k);
+    pagekeep_frame_begin(k);
+    assert_true(pagekeep_admits(k, 3, 100));
+    assert_consistent(k);
+    pagekeep_destroy(k);
+}
+
+/* The walks of cyclic() read the way the fetcher reads with direct reads
+ * on: through the page cache when pagekeep_admits() says so, else past it
+ * (pagekeep_skip).  Every frame after the first hits at least what the
+ * ledger that reads everything through the page cache hits, less 2
+ * points, and at least budget / working set - 10 points; the budget holds,
+ * and in the same order nothing is dropped at all after the first frame
+ * (the streaming slot's pages were never there). */
+static void cyclic_direct(int rotate)
+{
+    struct drops d = {{0}, 0}, d0 = {{0}, 0};
+    const int n = 140, size = 1000;
+    const size_t budget = 100 * (size_t)size;
+    struct pagekeep *k = pagekeep_create(NB, budget, on_drop, &d);
+    struct pagekeep *all = pagekeep_create(NB, budget, on_drop, &d0);
+    assert_non_null(k);
+    assert_non_null(all);
+    for (int f = 0; f < 10; f++) {
+        pagekeep_frame_begin(k);
+        pagekeep_frame_begin(all);
+        struct pagekeep_stats a, b, a0, b0;
+        pagekeep_get_stats(k, &a);
+        pagekeep_get_stats(all, &a0);
+        int drops0 = d.total;
+        for (int i = 0; i < n; i++) {
+            int64_t id = (i + f * rotate) % n;
+            if (pagekeep_admits(k, id, (size_t)size)) {
+                pagekeep_read(k, id, (size_t)size);
+                assert_true(pagekeep_holds(k, id));
+            } else {
+                pagekeep_skip(k, (size_t)size);
+                assert_false(pagekeep_holds(k, id));
+            }
+            pagekeep_read(all, id, (size_t)size);
+            pagekeep_get_stats(k, &b);
+            assert_true(b.bytes <= budget);
+        }
+        assert_consistent(k);
+        pagekeep_get_stats(k, &b);
+        pagekeep_get_stats(all, &b0);
+        double rate = (double)(b.hit_bytes - a.hit_bytes) / (double)(b.read_bytes - a.read_bytes);
+        double rate0 = (double)(b0.hit_bytes - a0.hit_bytes) /
+                       (double)(b0.read_bytes - a0.read_bytes);
+        if (f > 0 && (rate < 100.0 / n - 0.10 || rate < rate0 - 0.02)) {
+            print_error("frame %d (rotate %d): hit %.3f of the bytes (reading all through the "
+                        "page cache %.3f), want >= %.3f\n", f, rotate, rate, rate0,
+                        100.0 / n - 0.10);
+            fail();
+        }
+        if (f > 0 && rotate == 0)
+            assert_int_equal(d.total, drops0);
+        assert_int_equal(b.read_bytes - a.read_bytes, (uint64_t)n * size);
+    }
+    pagekeep_destroy(k);
+    pagekeep_destroy(all);
+}
+
+static void test_cyclic_direct_same_order(void **state)
+{
+    (void)state;
+    cyclic_direct(0);
+}
+
+static void test_cyclic_direct_rotating(void **state)
+{
+    (void)state;
+    cyclic_direct(7);
+}
+
 static void test_auto_budget(void **state)
 {
     (void)state;
@@ -194,6 +297,9 @@ int main(void)
         cmocka_unit_test(test_cyclic_same_order),
         cmocka_unit_test(test_cyclic_rotating),
         cmocka_unit_test(test_stats_match_drops),
+        cmocka_unit_test(test_admits),
+        cmocka_unit_test(test_cyclic_direct_same_order),
+        cmocka_unit_test(test_cyclic_direct_rotating),
         cmocka_unit_test(test_auto_budget),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);

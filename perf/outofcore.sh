@@ -51,9 +51,10 @@
 #   dd_max_mb_s (the lowest and highest of B_dd's three samples),
 #   dd_same_mb_s (B_same: the issue's "dd of the same size", the median of
 #   three: the 4 shards at once, each as many MiB as a steady frame of the
-#   level has the disk serve (from_disk_bytes) over 4, the second of two passes from a dropped page cache,
-#   so the page cache is full as in a steady frame; same_rates below),
-#   dd_same_first_mb_s (the first passes' median),dd_same_min_mb_s,
+#   level has the disk serve (from_disk_bytes) over 4, from a dropped page
+#   cache; same_rates below),dd_same_second_mb_s (the median of a second
+#   pass right after, through the page cache the first filled),
+#   dd_same_min_mb_s,
 #   dd_same_max_mb_s,model_same_s (bytes from the disk / B_same),
 #   measured_over_same_dd,page_hit_bytes (of disk_bytes: read from pages
 #   the page-cache budget kept, --page-mem; the disk-bound models and the
@@ -64,10 +65,11 @@
 #   store's block device's bytes read during the whole run, from
 #   /sys/class/block/DEV/stat, to check from_disk_bytes against; every row
 #   of the run repeats it),run_from_disk_bytes (from_disk_bytes summed
-#   over the run's frames)
+#   over the run's frames),direct_bytes (of disk_bytes: read past the page
+#   cache, --direct-io)
 #
-# Mode on runs the defaults (prefetch, readahead, --page-mem auto); mode
-# off turns the three off.
+# Mode on runs the defaults (prefetch, readahead, --page-mem auto,
+# --direct-io on); mode off turns the four off.
 # A summary per level and mode goes to stdout: steady frames (frame 1 on)
 # median, against the issue's 2.44 s at level 5 and against the disk-bound
 # model at level 6, with B_dd's range, and against B_same.
@@ -78,6 +80,8 @@
 #                                           leaves it; no lock is taken
 #   OOC_FRAMES6=4 sh perf/outofcore.sh      fewer level-6 frames (said in
 #                                           the CSV's frames_note)
+#   OOC_DIRECT_IO=off, OOC_PAGE_MEM=SIZE    mode on with direct reads off,
+#                                           or another page-cache budget
 #   QUICK=1 sh perf/outofcore.sh            gradient 256x256x128, 2 ranks,
 #                                           budgets 4M/2M, 3 frames: seconds
 set -e
@@ -169,18 +173,19 @@ sample_disk() {
 
 # B_same: the issue's "dd of the same size".  The 4 shards read at once,
 # bs=16M, each as many MiB as a steady frame of the level has the disk
-# serve (the median of frames 1 on, over 4: $1; frame_mib), twice from a dropped
-# page cache; the second pass is timed (B_same), the first too (B_same0).
-# The second pass is what a steady frame meets: a page cache that the
-# bytes before filled, so every page read evicts one (where the frame's
-# bytes fit in memory, it rereads them from the page cache instead).
+# serve (the median of frames 1 on, over 4: $1; frame_mib), from a
+# dropped page cache (B_same), then again (B_same2).  Until run 11 the
+# second pass was B_same, for a page cache full as in a steady frame; but
+# with the page-cache ledger and direct reads a steady frame's disk bytes
+# (20 GB at level 6) fit in memory, the second pass reads them from there
+# (3.2-15.3 GB/s in run 11), and direct reads evict nothing.
 same_rates() {  # MIB_PER_SHARD
   drop
   read_shards "$1"; S0=$RR
   read_shards "$1"; S1=$RR
   drop
-  echo "outofcore: B_same $S1 MB/s, first pass $S0 MB/s ($RB bytes from 4 shards at once, twice)" >&2
-  SAMES="$SAMES $S1"; SAME0S="$SAME0S $S0"
+  echo "outofcore: B_same $S0 MB/s, second pass $S1 MB/s ($RB bytes from 4 shards at once, twice)" >&2
+  SAMES="$SAMES $S0"; SAME2S="$SAME2S $S1"
 }
 
 # MiB per shard of a steady frame (frames 1 on; frame 0 alone if none) of
@@ -211,18 +216,18 @@ AVAIL=$(awk '/^MemAvailable:/ {printf "%.0f", $2 * 1024}' /proc/meminfo)
 printf '{"tiles": [2, 2], "tile_px": [512, 384], "mullion_px": [8, 8]}\n' > "$WORK/wall.json"
 WALL=2x2
 [ "$QUICK" = 1 ] && WALL=$WORK/wall.json
-echo "level,mode,frame,frame_s,kernel_s,bricks_drawn,device_hit_bytes,ram_hit_bytes,fetched_bytes,remote_bytes,disk_bytes,prefetch_bytes,prefetch_used_bytes,readahead_bytes,dev_hit_rate,ram_hit_rate,disk_mb_s,dd_mb_s,model_disk_s,model_s,measured_over_model,measured_over_disk_model,scatter_mb_s,measured_over_scatter_model,frames_note,machine,dd_min_mb_s,dd_max_mb_s,dd_same_mb_s,dd_same_first_mb_s,dd_same_min_mb_s,dd_same_max_mb_s,model_same_s,measured_over_same_dd,page_hit_bytes,from_disk_bytes,model_all_disk_s,run_device_read_bytes,run_from_disk_bytes" > "$out"
+echo "level,mode,frame,frame_s,kernel_s,bricks_drawn,device_hit_bytes,ram_hit_bytes,fetched_bytes,remote_bytes,disk_bytes,prefetch_bytes,prefetch_used_bytes,readahead_bytes,dev_hit_rate,ram_hit_rate,disk_mb_s,dd_mb_s,model_disk_s,model_s,measured_over_model,measured_over_disk_model,scatter_mb_s,measured_over_scatter_model,frames_note,machine,dd_min_mb_s,dd_max_mb_s,dd_same_mb_s,dd_same_second_mb_s,dd_same_min_mb_s,dd_same_max_mb_s,model_same_s,measured_over_same_dd,page_hit_bytes,from_disk_bytes,model_all_disk_s,run_device_read_bytes,run_from_disk_bytes,direct_bytes" > "$out"
 
 for L in $LEVELS; do
-  DDS=""; SCS=""; SAMES=""; SAME0S=""
+  DDS=""; SCS=""; SAMES=""; SAME2S=""
   sample_disk
   for mode in on off; do
     n=$FRAMES
     [ "$L" = 6 ] && n=$FRAMES6
     [ "$mode" = off ] && [ "$OFF_FRAMES" -lt "$n" ] && n=$OFF_FRAMES
     note="$n of 10 frames"
-    opts="--prefetch on --readahead on --page-mem ${OOC_PAGE_MEM:-auto}"
-    [ "$mode" = off ] && opts="--prefetch off --readahead off --page-mem off"
+    opts="--prefetch on --readahead on --page-mem ${OOC_PAGE_MEM:-auto} --direct-io ${OOC_DIRECT_IO:-on}"
+    [ "$mode" = off ] && opts="--prefetch off --readahead off --page-mem off --direct-io off"
     st=$WORK/o_$L$mode.csv
     drop
     t1=$(date +%s)
@@ -243,8 +248,8 @@ for L in $LEVELS; do
   set -- $(stat3 $DDS); DD=$1; DDLO=$2; DDHI=$3
   set -- $(stat3 $SCS); SC=$1
   set -- $(stat3 $SAMES); SAME=$1; SAMELO=$2; SAMEHI=$3
-  set -- $(stat3 $SAME0S); SAME0=$1
-  echo "outofcore: level $L: B_dd median $DD MB/s (samples$DDS), B_sc median $SC MB/s, B_same median $SAME MB/s (samples$SAMES; first passes$SAME0S) for $FMIB MiB a shard" >&2
+  set -- $(stat3 $SAME2S); SAME2=$1
+  echo "outofcore: level $L: B_dd median $DD MB/s (samples$DDS), B_sc median $SC MB/s, B_same median $SAME MB/s (samples$SAMES; second passes$SAME2S) for $FMIB MiB a shard" >&2
   for mode in on off; do
     n=$FRAMES
     [ "$L" = 6 ] && n=$FRAMES6
@@ -254,14 +259,14 @@ for L in $LEVELS; do
     devread=$(cat "$WORK/o_$L$mode.devread")
     sh tools/csvcol.sh "$st" frame frame_s kernel_s bricks_drawn device_hit_bytes ram_hit_bytes \
       disk_bytes remote_bytes prefetch_bytes prefetch_used_bytes readahead_bytes upload_s \
-      page_hit_bytes |
+      page_hit_bytes direct_bytes |
     awk -F, -v L="$L" -v mode="$mode" -v dd="$DD" -v sc="$SC" -v get="$GET" -v avail="$AVAIL" \
         -v devread="$devread" \
         -v note="$note" -v mach="$M" -v np="$NP" -v ddlo="$DDLO" -v ddhi="$DDHI" \
-        -v same="$SAME" -v same0="$SAME0" -v samelo="$SAMELO" -v samehi="$SAMEHI" '
+        -v same="$SAME" -v same2="$SAME2" -v samelo="$SAMELO" -v samehi="$SAMEHI" '
       { f = $1; if ($2 > fs[f]) fs[f] = $2; if ($3 > ks[f]) ks[f] = $3; bd[f] += $4; dh[f] += $5
         rh[f] += $6; db[f] += $7; rb[f] += $8; pb[f] += $9; pu[f] += $10; ra[f] += $11
-        if ($12 > us[f]) us[f] = $12; ph[f] += $13; if (f > maxf) maxf = f }
+        if ($12 > us[f]) us[f] = $12; ph[f] += $13; xb[f] += $14; if (f > maxf) maxf = f }
       END {
         for (f = 0; f <= maxf; f++)
           runio += db[f] + rb[f] - ph[f]
@@ -281,10 +286,10 @@ for L in $LEVELS; do
           osc = io > 0 && sc > 0 ? fs[f] / (io / (sc * 1e6)) : 0
           msame = io / (same * 1e6)
           osame = msame > 0 ? fs[f] / msame : 0
-          printf "%s,%s,%d,%.3f,%.3f,%d,%.0f,%.0f,%.0f,%.0f,%.0f,%.0f,%.0f,%.0f,%.3f,%.3f,%.1f,%s,%.3f,%.3f,%.3f,%.3f,%s,%.3f,%s,%s,%s,%s,%s,%s,%s,%s,%.3f,%.3f,%.0f,%.0f,%.3f,%s,%.0f\n",
+          printf "%s,%s,%d,%.3f,%.3f,%d,%.0f,%.0f,%.0f,%.0f,%.0f,%.0f,%.0f,%.0f,%.3f,%.3f,%.1f,%s,%.3f,%.3f,%.3f,%.3f,%s,%.3f,%s,%s,%s,%s,%s,%s,%s,%s,%.3f,%.3f,%.0f,%.0f,%.3f,%s,%.0f,%.0f\n",
             L, mode, f, fs[f], ks[f], bd[f], dh[f], rh[f], fetched, rb[f], db[f], pb[f], pu[f], ra[f],
             devr, ramr, rate, dd, mdisk, model, om, od, sc, osc, note, mach, ddlo, ddhi,
-            same, same0, samelo, samehi, msame, osame, ph[f], io, mall, devread, runio
+            same, same2, samelo, samehi, msame, osame, ph[f], io, mall, devread, runio, xb[f]
         }
       }' >> "$out"
   done

@@ -213,6 +213,19 @@ int fetcher_read_shard(struct fetcher *f, int shard)
     return 0;
 }
 
+/* A pinned entry for brick id (ramcache_alloc), noting whether it evicted
+ * a brick: a frame whose bricks exceed --ram-mem leaves no room for
+ * prefetch (fetcher_prefetch). */
+static void *alloc_entry(struct fetcher *f, int64_t id, size_t size)
+{
+    struct ramcache_stats e0, e1;
+    ramcache_get_stats(f->rc, &e0);
+    void *p = ramcache_alloc(f->rc, id, size);
+    ramcache_get_stats(f->rc, &e1);
+    f->evicted_now |= e1.evictions != e0.evictions;
+    return p;
+}
+
 /* 1 when sharded brick id is to be read past the page cache: direct reads
  * are on and the ledger (if any) would not keep it (pagekeep_admits). */
 static int wants_direct(const struct fetcher *f, int64_t id, const struct store_brick *b)
@@ -242,7 +255,7 @@ static void top_up(struct fetcher *f)
             f->cursor++;
             continue;
         }
-        void *buf = ramcache_alloc(f->rc, id, (size_t)b->size);
+        void *buf = alloc_entry(f, id, (size_t)b->size);
         if (!buf)
             return;          /* budget full of pinned bricks: later */
         int direct = local && wants_direct(f, id, b);
@@ -420,11 +433,7 @@ static const void *acquire(void *ctx, int64_t id)
     f->st.ram_misses++;
     if (f->ahead_of_need)
         f->ahead_of_need[id] = 0;   /* prefetched and evicted unused: not a use */
-    struct ramcache_stats e0, e1;
-    ramcache_get_stats(f->rc, &e0);
-    p = ramcache_alloc(f->rc, id, (size_t)b->size);
-    ramcache_get_stats(f->rc, &e1);
-    f->evicted_now |= e1.evictions != e0.evictions;
+    p = alloc_entry(f, id, (size_t)b->size);
     if (!p && f->nahead > 0) {
         drain(f);            /* prefetched bricks hold the budget: give it back */
         f->cursor = f->nlist;

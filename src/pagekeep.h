@@ -26,7 +26,10 @@
  * bytes, so frames were no slower and at most a little faster.  Keeping
  * the lowest-placed bricks instead (a heap by shard offset, so that the
  * disk reads the rest in long runs) measured the same, so the ledger keeps
- * the brick caches' order.
+ * the brick caches' order.  With direct reads (fetch.h, fetcher_set_direct)
+ * the fetcher asks first (pagekeep_admits) and reads a brick that would
+ * only stream through the page cache past it (pagekeep_skip): the same
+ * stable part is kept, and nothing needs dropping behind the stream.
  *
  * A brick the ledger holds when it is read again was, as far as the ledger
  * knows, read from memory, not the disk (pagekeep_read's 1, counted as a

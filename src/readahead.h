@@ -14,6 +14,9 @@
  * places in its walk (render_main.c, dist_exchange); so it hints them
  * (store_advise: sorted, merged runs, posix_fadvise WILLNEED) in walk
  * order, READAHEAD_WINDOW bytes ahead, and the Gets find them in memory.
+ * With direct reads on (fetch.h) a rank leaves out the bricks it reads
+ * from the files itself (node reads): its reader threads read them ahead,
+ * and a hint would only fill pages that a direct read does not use.
  *
  * Pace.  The walks run at about the same pace on every rank, so this
  * rank's own progress -- readahead_tick(), once per brick it draws, out of

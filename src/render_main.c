@@ -121,7 +121,7 @@ static void usage(FILE *f)
         "  --direct-io on|off|N  read the shard bricks the page-cache budget would not\n"
         "                       keep past the page cache (O_DIRECT), on N reader threads\n"
         "                       a rank (on: %d) that read a tile's bricks ahead of need;\n"
-        "                       off: every read through the page cache (default off)\n"
+        "                       off: every read through the page cache (default on)\n"
         "  --device N           OpenCL device index (default: $BRICKWALL_DEVICE, else 0)\n"
         "  --device-bricks M    image, buffer or auto (default auto: buffer on CPUs)\n"
         "  --device-mem SIZE    device brick cache budget (default 512M)\n"
@@ -190,6 +190,7 @@ static int parse_args(int argc, char **argv, struct args *a)
     a->readahead = 1;   /* half the disk bytes, 1.5x faster: perf/RESULTS.md, out of core */
     a->node_read = 1;   /* no Gets' page pinning, no faults: perf/RESULTS.md, node reads */
     a->page_auto = 1;
+    a->direct_io = DIRECT_IO_THREADS;   /* 0.85x the frame at level 6: perf/RESULTS.md */
     int c;
     double v;
     opterr = 0;
@@ -1250,9 +1251,11 @@ int main(int argc, char **argv)
     FILE *info = j.a.control && !strcmp(j.a.control, "stdin") ? stderr : stdout;
     if (ok && j.rank == 0 && !j.a.quiet) {
         fprintf(info, "brickwall-render: %d rank(s), wall %s (%dx%d tiles of %dx%d), device %s, "
-                "page-cache budget %s%.0f MiB a rank\n", j.size, j.sc.wall.name, j.sc.wall.cols,
-                j.sc.wall.rows, j.sc.wall.tile_w, j.sc.wall.tile_h, renderer_device(j.r),
-                j.a.page_auto ? "(auto) " : "", (double)j.page_budget / 1048576);
+                "page-cache budget %s%.0f MiB a rank, direct reads %s%.0d\n", j.size,
+                j.sc.wall.name, j.sc.wall.cols, j.sc.wall.rows, j.sc.wall.tile_w, j.sc.wall.tile_h,
+                renderer_device(j.r), j.a.page_auto ? "(auto) " : "",
+                (double)j.page_budget / 1048576, j.a.direct_io ? "on, reader threads " : "off",
+                j.a.direct_io);
         fflush(info);
     }
     if (ok && j.rank == 0 && j.chan && control_port(j.chan) >= 0) {

@@ -856,13 +856,23 @@ int store_read_brick(struct store *s, int64_t id, void *buf, size_t bufsize)
     return store_check_brick(s, id, buf);
 }
 
+/* A direct read the file system refused: through the page cache, and the
+ * brick's pages dropped behind it, as if it had not passed through. */
+static int read_dropped(struct store *s, int64_t id, void *buf, size_t bufsize)
+{
+    int rc = store_read_brick(s, id, buf, bufsize);
+    store_drop_brick(s, id);
+    return rc;
+}
+
 int store_read_brick_direct(struct store *s, int64_t id, void *buf, size_t bufsize,
                             void *bounce, size_t bounce_size)
 {
     const struct store_brick *b = store_brick(s, id);
-    if (!b || b->shard == STORE_REPLICATED || s->shard_fd[b->shard] < 0 ||
-        s->direct_fd[b->shard] < 0)
+    if (!b || b->shard == STORE_REPLICATED || s->shard_fd[b->shard] < 0)
         return store_read_brick(s, id, buf, bufsize);
+    if (s->direct_fd[b->shard] < 0)
+        return read_dropped(s, id, buf, bufsize);
     if (bufsize < b->size)
         return bw_error(BW_EARG, "brick %lld: buffer of %zu bytes, needs %llu", (long long)id,
                         bufsize, (unsigned long long)b->size);
@@ -881,7 +891,7 @@ int store_read_brick_direct(struct store *s, int64_t id, void *buf, size_t bufsi
         if (r < 0 && errno == EINTR)
             continue;
         if (r < 0 && errno == EINVAL)   /* refused after all: the page cache */
-            return store_read_brick(s, id, buf, bufsize);
+            return read_dropped(s, id, buf, bufsize);
         if (r < 0)
             return bw_error(BW_EIO, "%s: direct read of %llu bytes at offset %llu failed: %s",
                             path, (unsigned long long)(hi - lo - got),
@@ -892,7 +902,7 @@ int store_read_brick_direct(struct store *s, int64_t id, void *buf, size_t bufsi
                             (unsigned long long)(lo + got));
         got += (uint64_t)r;
         if (got % STORE_DIRECT_ALIGN != 0 && got < need)   /* a short read mid-file */
-            return store_read_brick(s, id, buf, bufsize);
+            return read_dropped(s, id, buf, bufsize);
     }
     memcpy(buf, (char *)bounce + (b->offset - lo), (size_t)b->size);
     return store_check_brick(s, id, buf);

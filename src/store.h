@@ -172,8 +172,10 @@ int store_check_brick(const struct store *s, int64_t id, const void *buf);
  * STORE_DIRECT_ALIGN bytes, so they go through `bounce` (aligned to it,
  * at least store_direct_bounce_size() bytes) and are copied into buf.
  * Otherwise as store_read_brick, whose path is taken for a replicated
- * brick, a shard whose file refused O_DIRECT (tmpfs), or a read the file
- * system refuses (EINVAL), or a store without store_set_direct().  The
+ * brick (in memory); a shard whose file refused O_DIRECT (tmpfs), a read
+ * the file system refuses (EINVAL) or a store without store_set_direct()
+ * reads through the page cache and drops the brick's pages behind it
+ * (store_drop_brick), so that the page cache holds what it would have.  The
  * shard must be open (store_open_shard): then this only reads the store's
  * tables, so threads may call it at once with bounce buffers of their
  * own. */

@@ -61,7 +61,7 @@ for k in 0 1 2 3 4 5 6 7; do cp "$T/s8/shard-000$k.bwd" "$T/local/$((k % 3))/"; 
 if run 3 $R --store "$T/idx" --shard-dir "$T/local/%r" --stats "$T/local.csv" --out "$T/local_out" > "$T/local.log" 2>&1 &&
    same "$T/local_out" && [ ! -s "$T/local.log" ] &&
    [ "$(sh tools/csvcol.sh "$T/local.csv" remote_gets disk_reads |
-        awk -F, '{g += $1; d += $2} END {print NR > 0 && g == 0 && d > 0 ? "ok" : "no"}')" = ok ]; then
+        awk -F, '{g += $1; d += $2} END {print ((NR > 0 && g == 0 && d > 0) ? "ok" : "no")}')" = ok ]; then
   ok "--shard-dir per rank (%r): identical, every shard read from its owner's directory"
 else
   bad "--shard-dir per rank"; tail -5 "$T/local.log"

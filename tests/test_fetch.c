@@ -276,10 +276,11 @@ static void drop_shards(struct store *s)
 
 /* store_read_brick_direct: every sharded brick's bytes as store_read_brick
  * gives them, from unaligned offsets through an aligned bounce buffer;
- * a bounce buffer misaligned or too small is refused; where the file
- * system takes O_DIRECT the brick's pages stay out of the page cache
- * (where it does not, the read falls back to the page cache: they are
- * in). */
+ * a bounce buffer misaligned or too small is refused; the brick's pages
+ * are not in the page cache after the read, both past it (O_DIRECT, where
+ * the file system takes it) and through it with the pages dropped behind
+ * (a store without store_set_direct, or a file system without O_DIRECT);
+ * a plain read leaves them in. */
 static void test_direct_reads(void **state)
 {
     (void)state;
@@ -321,13 +322,21 @@ static void test_direct_reads(void **state)
     int direct_ok = dfd >= 0;
     if (dfd >= 0)
         close(dfd);
-    drop_shards(s);
     int npages = 0;
-    assert_int_equal(resident_pages(s, id, &npages), 0);
-    assert_int_equal(store_read_brick_direct(s, id, got, largest, bounce, bsz), 0);
-    assert_int_equal(resident_pages(s, id, &npages), direct_ok ? 0 : npages);
-    assert_int_equal(store_read_brick(s, id, got, largest), 0);
-    assert_int_equal(resident_pages(s, id, &npages), npages);
+    for (int how = 0; how < 2; how++) {   /* past the page cache, then through it */
+        store_set_direct(s, how == 0);
+        drop_shards(s);
+        assert_int_equal(resident_pages(s, id, &npages), 0);
+        memset(got, 0xA5, largest);
+        assert_int_equal(store_read_brick_direct(s, id, got, largest, bounce, bsz), 0);
+        assert_int_equal(store_read_brick(s, id, want, largest), 0);
+        assert_memory_equal(got, want, store_brick(s, id)->size);
+        drop_shards(s);
+        assert_int_equal(store_read_brick_direct(s, id, got, largest, bounce, bsz), 0);
+        assert_int_equal(resident_pages(s, id, &npages), 0);
+        assert_int_equal(store_read_brick(s, id, got, largest), 0);
+        assert_int_equal(resident_pages(s, id, &npages), npages);
+    }
     print_message("direct reads: O_DIRECT %s on %s\n", direct_ok ? "taken" : "refused (fallback)",
                   dir);
     free(bounce);
@@ -337,7 +346,7 @@ static void test_direct_reads(void **state)
 }
 
 /* The tile's list read ahead on 2 reader threads, direct: FETCH_AHEAD (8)
- * reads start with the list, each acquire gets the store's bytes, every
+ * reads start with the list, one more with each acquire, each acquire gets the store's bytes, every
  * byte read is counted as direct (no ledger), and a damaged brick in the
  * list is reported once and stood in for by its parent. */
 static void test_reader_pipeline(void **state)
@@ -369,12 +378,16 @@ static void test_reader_pipeline(void **state)
     struct fetch_stats st;
     src.prefetch(src.ctx, ids, n);
     fetcher_get_stats(f, &st);
-    assert_int_equal(st.local_reads, 8);   /* started, not yet waited for */
+    assert_int_equal(st.local_reads, 8);   /* FETCH_AHEAD started */
     unsigned char *want = malloc(largest);
     assert_non_null(want);
     capture_begin();
     for (int64_t i = 0; i < n; i++) {
         const void *p = src.acquire(src.ctx, ids[i]);
+        if (i == 0) {   /* one taken, one more started */
+            fetcher_get_stats(f, &st);
+            assert_int_equal(st.local_reads, 9);
+        }
         if (ids[i] == bad) {
             assert_null(p);
             continue;

@@ -686,8 +686,7 @@ int fetcher_set_direct(struct fetcher *f, int nthreads)
     store_set_direct(f->s, nthreads > 0);
     if (nthreads <= 0)
         return 0;
-    f->bounce_size = (store_direct_bounce_size(f->s) + STORE_DIRECT_ALIGN - 1) /
-                     STORE_DIRECT_ALIGN * STORE_DIRECT_ALIGN;
+    f->bounce_size = store_direct_bounce_size(f->s);
     if (!(f->bounce = aligned_alloc(STORE_DIRECT_ALIGN, f->bounce_size)))
         return bw_error(BW_ENOMEM, "fetch: no memory for a %zu-byte read buffer", f->bounce_size);
     if (!(f->rd = reader_create(f->s, nthreads, FETCH_AHEAD)))

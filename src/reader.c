@@ -37,11 +37,9 @@ struct reader {
     int nslots, nthreads, quit;
     uint64_t next_seq;
     pthread_t thread[READER_MAX_THREADS];
-    void *bounce[READER_MAX_THREADS];   /* a thread's, for direct reads */
-    size_t bounce_size;
+    struct worker { struct reader *r; void *bounce; } w[READER_MAX_THREADS];
+    size_t bounce_size;                 /* each worker's, for direct reads */
 };
-
-struct thread_arg { struct reader *r; int k; };
 
 /* The queued slot to start next (lowest sequence number), or -1; under mu. */
 static int next_queued(const struct reader *r)
@@ -55,9 +53,8 @@ static int next_queued(const struct reader *r)
 
 static void *read_thread(void *arg)
 {
-    struct reader *r = ((struct thread_arg *)arg)->r;
-    void *bounce = r->bounce[((struct thread_arg *)arg)->k];
-    free(arg);
+    struct reader *r = ((struct worker *)arg)->r;
+    void *bounce = ((struct worker *)arg)->bounce;
     pthread_mutex_lock(&r->mu);
     for (;;) {
         int i = -1;
@@ -101,21 +98,11 @@ struct reader *reader_create(struct store *s, int nthreads, int slots)
     pthread_cond_init(&r->done, NULL);
     r->bounce_size = store_direct_bounce_size(s);
     for (; r->nthreads < nthreads; r->nthreads++) {
-        struct thread_arg *a = malloc(sizeof *a);
-        int k = r->nthreads;
-        if (!a || !(r->bounce[k] = aligned_alloc(STORE_DIRECT_ALIGN, (r->bounce_size +
-                                                 STORE_DIRECT_ALIGN - 1) / STORE_DIRECT_ALIGN *
-                                                 STORE_DIRECT_ALIGN))) {
-            free(a);
+        struct worker *w = &r->w[r->nthreads];
+        w->r = r;
+        if (!(w->bounce = aligned_alloc(STORE_DIRECT_ALIGN, r->bounce_size)) ||
+            pthread_create(&r->thread[r->nthreads], NULL, read_thread, w) != 0)
             break;
-        }
-        *a = (struct thread_arg){r, k};
-        if (pthread_create(&r->thread[k], NULL, read_thread, a) != 0) {
-            free(a);
-            free(r->bounce[k]);
-            r->bounce[k] = NULL;
-            break;
-        }
     }
     if (r->nthreads == 0) {
         reader_destroy(r);
@@ -136,7 +123,7 @@ void reader_destroy(struct reader *r)
     for (int i = 0; i < r->nthreads; i++)   /* a thread ends its read first */
         pthread_join(r->thread[i], NULL);
     for (int i = 0; i < READER_MAX_THREADS; i++)
-        free(r->bounce[i]);
+        free(r->w[i].bounce);
     pthread_mutex_destroy(&r->mu);
     pthread_cond_destroy(&r->work);
     pthread_cond_destroy(&r->done);

@@ -914,7 +914,7 @@ size_t store_direct_bounce_size(const struct store *s)
     for (int64_t i = 0; i < s->lay.nbricks; i++)
         if (s->bricks[i].shard != STORE_REPLICATED && s->bricks[i].size > m)
             m = (size_t)s->bricks[i].size;
-    return m + 2 * STORE_DIRECT_ALIGN;
+    return (m + 2 * STORE_DIRECT_ALIGN - 1) / STORE_DIRECT_ALIGN * STORE_DIRECT_ALIGN;
 }
 
 void store_drop_brick(struct store *s, int64_t id)

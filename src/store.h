@@ -182,7 +182,8 @@ int store_check_brick(const struct store *s, int64_t id, const void *buf);
 #define STORE_DIRECT_ALIGN 4096
 int store_read_brick_direct(struct store *s, int64_t id, void *buf, size_t bufsize,
                             void *bounce, size_t bounce_size);
-/* Bytes a bounce buffer needs for any sharded brick of s. */
+/* Bytes a bounce buffer needs for any sharded brick of s (a multiple of
+ * STORE_DIRECT_ALIGN, as aligned_alloc wants). */
 size_t store_direct_bounce_size(const struct store *s);
 /* On: shard files are also opened for direct reads (now and when opened
  * later), and the kernel's readahead is off on their buffered reads

@@ -288,8 +288,8 @@ static void test_direct_reads(void **state)
     assert_non_null(s);
     store_set_direct(s, 1);
     size_t bsz = store_direct_bounce_size(s);
-    unsigned char *bounce = aligned_alloc(STORE_DIRECT_ALIGN, (bsz + 2 * STORE_DIRECT_ALIGN) /
-                                          STORE_DIRECT_ALIGN * STORE_DIRECT_ALIGN);
+    assert_int_equal(bsz % STORE_DIRECT_ALIGN, 0);
+    unsigned char *bounce = aligned_alloc(STORE_DIRECT_ALIGN, bsz + STORE_DIRECT_ALIGN);
     size_t largest = 0;
     for (int64_t id = 0; id < store_layout(s)->nbricks; id++)
         largest = store_brick(s, id)->size > largest ? store_brick(s, id)->size : largest;

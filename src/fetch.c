@@ -226,6 +226,14 @@ static void *alloc_entry(struct fetcher *f, int64_t id, size_t size)
     return p;
 }
 
+/* Counts a read of local brick b (direct: past the page cache). */
+static void count_read(struct fetcher *f, const struct store_brick *b, int direct)
+{
+    f->st.local_reads++;
+    f->st.local_bytes += b->size;
+    f->st.direct_bytes += direct ? b->size : 0;
+}
+
 /* 1 when sharded brick id is to be read past the page cache: direct reads
  * are on and the ledger (if any) would not keep it (pagekeep_admits). */
 static int wants_direct(const struct fetcher *f, int64_t id, const struct store_brick *b)
@@ -268,9 +276,7 @@ static void top_up(struct fetcher *f)
         }
         f->ahead[f->nahead++] = (struct inflight){id, h, buf, local, direct};
         if (local) {
-            f->st.local_reads++;
-            f->st.local_bytes += b->size;
-            f->st.direct_bytes += direct ? b->size : 0;
+            count_read(f, b, direct);
         } else {
             f->st.remote_gets++;
             f->st.remote_bytes += b->size;
@@ -378,19 +384,17 @@ static void *take_inflight(struct fetcher *f, int64_t id)
     return NULL;
 }
 
-/* Reads local brick id into p (started at t0), past the page cache where
- * wants_direct() says so, and counts it; a sharded brick read intact then
- * has the page-cache ledger's turn (pagekeep.h). */
-static int read_local(struct fetcher *f, int64_t id, const struct store_brick *b, void *p,
-                      double t0)
+/* Reads local brick id into p, past the page cache where wants_direct()
+ * says so, and counts and times it; a sharded brick read intact then has
+ * the page-cache ledger's turn (pagekeep.h). */
+static int read_local(struct fetcher *f, int64_t id, const struct store_brick *b, void *p)
 {
+    double t0 = bw_now();
     int direct = wants_direct(f, id, b);
     int rc = direct ? store_read_brick_direct(f->s, id, p, (size_t)b->size, f->bounce,
                                               f->bounce_size)
                     : store_read_brick(f->s, id, p, (size_t)b->size);
-    f->st.local_reads++;
-    f->st.local_bytes += b->size;
-    f->st.direct_bytes += direct ? b->size : 0;
+    count_read(f, b, direct);
     f->st.local_s += bw_now() - t0;
     if (rc == 0)
         ledger_note(f, id, b, direct);
@@ -444,11 +448,11 @@ static const void *acquire(void *ctx, int64_t id)
                  (long long)id, (unsigned long long)b->size);
         return failed(f, -BW_ENOMEM);
     }
-    double t0 = bw_now();
     int rc;
     if (is_local(f, b)) {
-        rc = read_local(f, id, b, p, t0);
+        rc = read_local(f, id, b, p);
     } else {
+        double t0 = bw_now();
         int h = f->nlost + f->nahead < FETCH_LOST
                     ? f->remote.start(f->remote.ctx, id, p, (size_t)b->size)
                     : bw_error(BW_EMPI, "fetch: brick %lld: %d failed Gets may still be writing; "
@@ -591,11 +595,11 @@ static int prefetch_one(struct fetcher *f, int64_t id, const struct store_brick 
     void *p = ramcache_alloc_spare(f->rc, id, (size_t)b->size);
     if (!p)
         return 0;
-    double t0 = bw_now();
     int rc;
     if (local) {
-        rc = read_local(f, id, b, p, t0);
+        rc = read_local(f, id, b, p);
     } else {
+        double t0 = bw_now();
         int h = f->remote.start(f->remote.ctx, id, p, (size_t)b->size);
         rc = h < 0 ? h : f->remote.wait(f->remote.ctx, h);
         if (h >= 0 && rc < 0 && park(f, (struct inflight){id, h, p, 0, 0}))

@@ -190,7 +190,7 @@ static int parse_args(int argc, char **argv, struct args *a)
     a->readahead = 1;   /* half the disk bytes, 1.5x faster: perf/RESULTS.md, out of core */
     a->node_read = 1;   /* no Gets' page pinning, no faults: perf/RESULTS.md, node reads */
     a->page_auto = 1;
-    a->direct_io = DIRECT_IO_THREADS;   /* 0.85x the frame at level 6: perf/RESULTS.md */
+    a->direct_io = DIRECT_IO_THREADS;   /* 0.81x the frame at level 6: perf/RESULTS.md */
     int c;
     double v;
     opterr = 0;
@@ -1250,12 +1250,14 @@ int main(int argc, char **argv)
     /* with --control stdin, stdout carries the answers and nothing else */
     FILE *info = j.a.control && !strcmp(j.a.control, "stdin") ? stderr : stdout;
     if (ok && j.rank == 0 && !j.a.quiet) {
+        char dio[48] = "off";
+        if (j.a.direct_io)
+            snprintf(dio, sizeof dio, "on, reader threads %d", j.a.direct_io);
         fprintf(info, "brickwall-render: %d rank(s), wall %s (%dx%d tiles of %dx%d), device %s, "
-                "page-cache budget %s%.0f MiB a rank, direct reads %s%.0d\n", j.size,
+                "page-cache budget %s%.0f MiB a rank, direct reads %s\n", j.size,
                 j.sc.wall.name, j.sc.wall.cols, j.sc.wall.rows, j.sc.wall.tile_w, j.sc.wall.tile_h,
                 renderer_device(j.r), j.a.page_auto ? "(auto) " : "",
-                (double)j.page_budget / 1048576, j.a.direct_io ? "on, reader threads " : "off",
-                j.a.direct_io);
+                (double)j.page_budget / 1048576, dio);
         fflush(info);
     }
     if (ok && j.rank == 0 && j.chan && control_port(j.chan) >= 0) {

@@ -856,6 +856,12 @@ int store_read_brick(struct store *s, int64_t id, void *buf, size_t bufsize)
     return store_check_brick(s, id, buf);
 }
 
+/* x rounded up to a multiple of STORE_DIRECT_ALIGN. */
+static uint64_t align_up(uint64_t x)
+{
+    return (x + STORE_DIRECT_ALIGN - 1) / STORE_DIRECT_ALIGN * STORE_DIRECT_ALIGN;
+}
+
 /* A direct read the file system refused: through the page cache, and the
  * brick's pages dropped behind it, as if it had not passed through. */
 static int read_dropped(struct store *s, int64_t id, void *buf, size_t bufsize)
@@ -877,8 +883,7 @@ int store_read_brick_direct(struct store *s, int64_t id, void *buf, size_t bufsi
         return bw_error(BW_EARG, "brick %lld: buffer of %zu bytes, needs %llu", (long long)id,
                         bufsize, (unsigned long long)b->size);
     uint64_t lo = b->offset / STORE_DIRECT_ALIGN * STORE_DIRECT_ALIGN;
-    uint64_t hi = (b->offset + b->size + STORE_DIRECT_ALIGN - 1) / STORE_DIRECT_ALIGN *
-                  STORE_DIRECT_ALIGN;
+    uint64_t hi = align_up(b->offset + b->size);
     if ((uintptr_t)bounce % STORE_DIRECT_ALIGN != 0 || bounce_size < hi - lo)
         return bw_error(BW_EARG, "brick %lld: direct read needs %llu aligned bytes, bounce "
                         "buffer has %zu", (long long)id, (unsigned long long)(hi - lo),
@@ -914,7 +919,7 @@ size_t store_direct_bounce_size(const struct store *s)
     for (int64_t i = 0; i < s->lay.nbricks; i++)
         if (s->bricks[i].shard != STORE_REPLICATED && s->bricks[i].size > m)
             m = (size_t)s->bricks[i].size;
-    return (m + 2 * STORE_DIRECT_ALIGN - 1) / STORE_DIRECT_ALIGN * STORE_DIRECT_ALIGN;
+    return (size_t)align_up(m + STORE_DIRECT_ALIGN);   /* an unaligned start spans one more */
 }
 
 void store_drop_brick(struct store *s, int64_t id)

@@ -154,7 +154,7 @@ for np in 1 3; do
       ok "$np rank(s), $pm: frames 4-5 read $(awk '$1 >= 4 {printf "%s%d of %d", s, $3, $2; s = ", "}' "$T/pm$np.txt") bytes from kept pages (>= budget / bytes - 10 points)" ||
       { bad "$np rank(s), $pm: frame, disk_bytes, page_hit_bytes, direct_bytes:"; cat "$T/pm$np.txt"; }
     if [ "$pm" = 12M ]; then
-      awk '{x += $4} END {exit x != 0}' "$T/pm$np.txt" && ok "$np rank(s), 12M: no direct reads" ||
+      awk '{x += $4} END {exit x != 0 || NR != 6}' "$T/pm$np.txt" && ok "$np rank(s), 12M: no direct reads" ||
         bad "$np rank(s), 12M: direct reads with --direct-io off"
     else
       awk '$1 >= 4 {n++; if ($4 <= 0 || $3 + $4 < 0.9 * $2 || $3 + $4 > $2) bad = 1} END {exit bad || n != 2}' "$T/pm$np.txt" &&

@@ -66,7 +66,8 @@
 #   /sys/class/block/DEV/stat, to check from_disk_bytes against; every row
 #   of the run repeats it),run_from_disk_bytes (from_disk_bytes summed
 #   over the run's frames),direct_bytes (of disk_bytes: read past the page
-#   cache, --direct-io)
+#   cache, --direct-io),direct_reads (the requests that read them: a run
+#   of bricks adjacent in a shard file is one)
 #
 # Mode on runs the defaults (prefetch, readahead, --page-mem auto,
 # --direct-io on); mode off turns the four off.
@@ -216,7 +217,7 @@ AVAIL=$(awk '/^MemAvailable:/ {printf "%.0f", $2 * 1024}' /proc/meminfo)
 printf '{"tiles": [2, 2], "tile_px": [512, 384], "mullion_px": [8, 8]}\n' > "$WORK/wall.json"
 WALL=2x2
 [ "$QUICK" = 1 ] && WALL=$WORK/wall.json
-echo "level,mode,frame,frame_s,kernel_s,bricks_drawn,device_hit_bytes,ram_hit_bytes,fetched_bytes,remote_bytes,disk_bytes,prefetch_bytes,prefetch_used_bytes,readahead_bytes,dev_hit_rate,ram_hit_rate,disk_mb_s,dd_mb_s,model_disk_s,model_s,measured_over_model,measured_over_disk_model,scatter_mb_s,measured_over_scatter_model,frames_note,machine,dd_min_mb_s,dd_max_mb_s,dd_same_mb_s,dd_same_second_mb_s,dd_same_min_mb_s,dd_same_max_mb_s,model_same_s,measured_over_same_dd,page_hit_bytes,from_disk_bytes,model_all_disk_s,run_device_read_bytes,run_from_disk_bytes,direct_bytes" > "$out"
+echo "level,mode,frame,frame_s,kernel_s,bricks_drawn,device_hit_bytes,ram_hit_bytes,fetched_bytes,remote_bytes,disk_bytes,prefetch_bytes,prefetch_used_bytes,readahead_bytes,dev_hit_rate,ram_hit_rate,disk_mb_s,dd_mb_s,model_disk_s,model_s,measured_over_model,measured_over_disk_model,scatter_mb_s,measured_over_scatter_model,frames_note,machine,dd_min_mb_s,dd_max_mb_s,dd_same_mb_s,dd_same_second_mb_s,dd_same_min_mb_s,dd_same_max_mb_s,model_same_s,measured_over_same_dd,page_hit_bytes,from_disk_bytes,model_all_disk_s,run_device_read_bytes,run_from_disk_bytes,direct_bytes,direct_reads" > "$out"
 
 for L in $LEVELS; do
   DDS=""; SCS=""; SAMES=""; SAME2S=""
@@ -259,14 +260,15 @@ for L in $LEVELS; do
     devread=$(cat "$WORK/o_$L$mode.devread")
     sh tools/csvcol.sh "$st" frame frame_s kernel_s bricks_drawn device_hit_bytes ram_hit_bytes \
       disk_bytes remote_bytes prefetch_bytes prefetch_used_bytes readahead_bytes upload_s \
-      page_hit_bytes direct_bytes |
+      page_hit_bytes direct_bytes direct_reads |
     awk -F, -v L="$L" -v mode="$mode" -v dd="$DD" -v sc="$SC" -v get="$GET" -v avail="$AVAIL" \
         -v devread="$devread" \
         -v note="$note" -v mach="$M" -v np="$NP" -v ddlo="$DDLO" -v ddhi="$DDHI" \
         -v same="$SAME" -v same2="$SAME2" -v samelo="$SAMELO" -v samehi="$SAMEHI" '
       { f = $1; if ($2 > fs[f]) fs[f] = $2; if ($3 > ks[f]) ks[f] = $3; bd[f] += $4; dh[f] += $5
         rh[f] += $6; db[f] += $7; rb[f] += $8; pb[f] += $9; pu[f] += $10; ra[f] += $11
-        if ($12 > us[f]) us[f] = $12; ph[f] += $13; xb[f] += $14; if (f > maxf) maxf = f }
+        if ($12 > us[f]) us[f] = $12; ph[f] += $13; xb[f] += $14; xr[f] += $15
+        if (f > maxf) maxf = f }
       END {
         for (f = 0; f <= maxf; f++)
           runio += db[f] + rb[f] - ph[f]
@@ -286,10 +288,10 @@ for L in $LEVELS; do
           osc = io > 0 && sc > 0 ? fs[f] / (io / (sc * 1e6)) : 0
           msame = io / (same * 1e6)
           osame = msame > 0 ? fs[f] / msame : 0
-          printf "%s,%s,%d,%.3f,%.3f,%d,%.0f,%.0f,%.0f,%.0f,%.0f,%.0f,%.0f,%.0f,%.3f,%.3f,%.1f,%s,%.3f,%.3f,%.3f,%.3f,%s,%.3f,%s,%s,%s,%s,%s,%s,%s,%s,%.3f,%.3f,%.0f,%.0f,%.3f,%s,%.0f,%.0f\n",
+          printf "%s,%s,%d,%.3f,%.3f,%d,%.0f,%.0f,%.0f,%.0f,%.0f,%.0f,%.0f,%.0f,%.3f,%.3f,%.1f,%s,%.3f,%.3f,%.3f,%.3f,%s,%.3f,%s,%s,%s,%s,%s,%s,%s,%s,%.3f,%.3f,%.0f,%.0f,%.3f,%s,%.0f,%.0f,%.0f\n",
             L, mode, f, fs[f], ks[f], bd[f], dh[f], rh[f], fetched, rb[f], db[f], pb[f], pu[f], ra[f],
             devr, ramr, rate, dd, mdisk, model, om, od, sc, osc, note, mach, ddlo, ddhi,
-            same, same2, samelo, samehi, msame, osame, ph[f], io, mall, devread, runio, xb[f]
+            same, same2, samelo, samehi, msame, osame, ph[f], io, mall, devread, runio, xb[f], xr[f]
         }
       }' >> "$out"
   done

@@ -2,10 +2,12 @@
  * fetch.c - RAM cache -> local store -> remote owner; see fetch.h.
  *
  * Pipelining: prefetch() hands over the bricks the tile is about to draw.
- * Up to FETCH_AHEAD of them are kept in flight: each has a pinned,
- * not-yet-filled RAM cache entry and, in `ahead`, a Get handle or (with
- * direct reads on, fetcher_set_direct) a handle of a read on the reader's
- * threads.  acquire() of such a brick waits for it (usually long done) and
+ * Up to FETCH_AHEAD requests for them are kept in flight: each brick has a
+ * pinned, not-yet-filled RAM cache entry and, in `ahead`, a Get handle or
+ * (with direct reads on, fetcher_set_direct) a handle of a read on the
+ * reader's threads.  A direct read takes with it, in one request, a run of
+ * the bricks beside it in its shard's file that the list draws soon
+ * (gather_run): they wait in `ahead` until drawn.  acquire() of such a brick waits for it (usually long done) and
  * tops the pipeline up again, so the network and the disk work while the
  * kernel draws.  A read always ends in its wait; only Gets are parked.
  *
@@ -29,15 +31,27 @@
 #define NOT_DAMAGED (-2)
 
 #define FETCH_AHEAD 8
+/* Runs: at most FETCH_RUN_BYTES a request (direct reads of 4 MiB got twice
+ * the rate of 512 KiB ones here: perf/RESULTS.md, out of core: runs of
+ * bricks), of bricks the list draws within FETCH_RUN_HORIZON places of the
+ * one that starts it, with at most FETCH_AHEAD_BRICKS bricks, and a
+ * sixteenth of the RAM budget, in `ahead` at once.  With prep's layout a
+ * shard's next brick is two along x (bricks are dealt round robin in
+ * Morton order), which the front-to-back order (cull.c) draws about 16
+ * places later. */
+#define FETCH_RUN_BYTES ((size_t)4 << 20)
+#define FETCH_RUN_HORIZON 256
+#define FETCH_AHEAD_BRICKS READER_MAX_SLOTS
 /* Gets whose wait failed but which may still write their buffer (remote
  * pending()) are parked in `lost`, their entries pinned in the cache, never
  * dropped, never served, until pending() says they are over.  Every Get in
- * flight must have room there should it fail: nlost + nahead (+ 1 during a
- * synchronous Get) <= FETCH_LOST. */
+ * flight must have room there should it fail: nlost + the Gets in `ahead`
+ * (+ 1 during a synchronous Get) <= FETCH_LOST. */
 #define FETCH_LOST (2 * FETCH_AHEAD)
 
-/* local: a read on the reader (direct: past the page cache); else a Get */
-struct inflight { int64_t id; int handle; void *buf; int local, direct; };
+/* local: a read on the reader (direct: past the page cache); else a Get.
+ * lead: the brick whose request this is (a run's others are not). */
+struct inflight { int64_t id; int handle; void *buf; int local, direct, lead; };
 
 struct fetcher {
     struct store *s;
@@ -47,8 +61,9 @@ struct fetcher {
     uint8_t *node_read;                  /* per shard: 1 = read from its file here */
     struct fetch_stats st;
     int64_t *list, nlist, cap, cursor;   /* the prefetch list */
-    struct inflight ahead[FETCH_AHEAD];
+    struct inflight ahead[FETCH_AHEAD_BRICKS];
     int nahead;
+    size_t ahead_bytes, ahead_cap;       /* bricks' bytes in `ahead`; the cap */
     struct inflight lost[FETCH_LOST];
     int nlost;
     int64_t *stand;                      /* see the file comment; NULL: none yet */
@@ -72,6 +87,10 @@ struct fetcher {
     struct reader *rd;
     void *bounce;
     size_t bounce_size;
+    /* runs (gather_run): per brick, its neighbours in its shard's file
+     * (the brick ending where it starts, the one starting where it ends;
+     * -1: none) and its place in the list (-1: not in it) */
+    int64_t *file_prev, *file_next, *lpos;
 };
 
 static const void *acquire(void *ctx, int64_t id);
@@ -92,6 +111,7 @@ struct fetcher *fetcher_create(struct store *s, size_t ram_budget,
         return NULL;
     }
     f->s = s;
+    f->ahead_cap = ram_budget / 16;
     /* one block size for every brick, so that blocks are reused for any */
     size_t largest = 0;
     for (int64_t i = 0; i < store_layout(s)->nbricks; i++) {
@@ -170,6 +190,7 @@ static void drain(struct fetcher *f)
         if (wait_inflight(f, &f->ahead[i]) == 0 || !park(f, f->ahead[i]))
             ramcache_drop(f->rc, f->ahead[i].id);
     f->nahead = 0;
+    f->ahead_bytes = 0;
     if (f->nlost > 0)
         reap_lost(f);
 }
@@ -192,6 +213,9 @@ void fetcher_destroy(struct fetcher *f)
     free(f->node_read);
     free(f->ahead_of_need);
     free(f->stand);
+    free(f->file_prev);
+    free(f->file_next);
+    free(f->lpos);
     free(f);
 }
 
@@ -234,6 +258,23 @@ static void count_read(struct fetcher *f, const struct store_brick *b, int direc
     f->st.direct_bytes += direct ? b->size : 0;
 }
 
+/* Gets and requests in `ahead` (a run is one request: its lead's). */
+static int gets_ahead(const struct fetcher *f)
+{
+    int n = 0;
+    for (int i = 0; i < f->nahead; i++)
+        n += !f->ahead[i].local;
+    return n;
+}
+
+static int requests_ahead(const struct fetcher *f)
+{
+    int n = 0;
+    for (int i = 0; i < f->nahead; i++)
+        n += f->ahead[i].lead;
+    return n;
+}
+
 /* 1 when sharded brick id is to be read past the page cache: direct reads
  * are on and the ledger (if any) would not keep it (pagekeep_admits). */
 static int wants_direct(const struct fetcher *f, int64_t id, const struct store_brick *b)
@@ -242,12 +283,90 @@ static int wants_direct(const struct fetcher *f, int64_t id, const struct store_
            !(f->pk && pagekeep_admits(f->pk, id, (size_t)b->size));
 }
 
+/* 1 when brick c may join a run started at the list's cursor (gather_run),
+ * its bytes then added to *bytes: the list draws it within
+ * FETCH_RUN_HORIZON places, it is neither cached nor in flight nor
+ * damaged, it is to be read past the page cache too, and the run and
+ * `ahead` keep their caps. */
+static int run_member(const struct fetcher *f, int64_t c, size_t *bytes)
+{
+    const struct store_brick *b = store_brick(f->s, c);
+    int64_t p = f->lpos[c];
+    if (p <= f->cursor || p >= f->cursor + FETCH_RUN_HORIZON ||
+        *bytes + b->size > FETCH_RUN_BYTES || f->ahead_bytes + *bytes + b->size > f->ahead_cap ||
+        ramcache_contains(f->rc, c) || is_damaged(f, c) || !wants_direct(f, c, b))
+        return 0;
+    *bytes += b->size;
+    return 1;
+}
+
+/* The run of brick id (the list's cursor, to be read past the page cache)
+ * in run[], in file order: id and its file neighbours on either side that
+ * run_member() takes.  Returns its length (1: id alone). */
+static int gather_run(const struct fetcher *f, int64_t id, int64_t run[READER_MAX_RUN])
+{
+    if (!f->file_next)
+        return run[0] = id, 1;
+    int room = FETCH_AHEAD_BRICKS - f->nahead;
+    room = room < READER_MAX_RUN ? room : READER_MAX_RUN;
+    size_t bytes = store_brick(f->s, id)->size;
+    int64_t back[READER_MAX_RUN];
+    int nb = 0, n = 0;
+    for (int64_t c = f->file_prev[id]; c >= 0 && 1 + nb < room && run_member(f, c, &bytes);
+         c = f->file_prev[c])
+        back[nb++] = c;
+    while (nb > 0)
+        run[n++] = back[--nb];
+    run[n++] = id;
+    for (int64_t c = f->file_next[id]; c >= 0 && n < room && run_member(f, c, &bytes);
+         c = f->file_next[c])
+        run[n++] = c;
+    return n;
+}
+
+/* Starts the direct read of brick id (its entry buf) with its run: 0, or
+ * negative when nothing was started (the entries given back). */
+static int start_run(struct fetcher *f, int64_t id, void *buf)
+{
+    int64_t run[READER_MAX_RUN];
+    void *bufs[READER_MAX_RUN];
+    size_t sizes[READER_MAX_RUN];
+    int handles[READER_MAX_RUN];
+    int n = gather_run(f, id, run);
+    for (int k = 0; k < n; k++) {
+        sizes[k] = (size_t)store_brick(f->s, run[k])->size;
+        bufs[k] = run[k] == id ? buf : alloc_entry(f, run[k], sizes[k]);
+        if (!bufs[k]) {      /* no room for the run: the brick alone */
+            for (int j = 0; j < k; j++)
+                if (run[j] != id)
+                    ramcache_drop(f->rc, run[j]);
+            run[0] = id;
+            bufs[0] = buf;
+            sizes[0] = (size_t)store_brick(f->s, id)->size;
+            n = 1;
+            break;
+        }
+    }
+    int rc = reader_start_run(f->rd, run, bufs, sizes, n, 1, handles);
+    for (int k = 0; k < n; k++) {
+        if (rc < 0) {
+            ramcache_drop(f->rc, run[k]);
+            continue;
+        }
+        f->ahead[f->nahead++] = (struct inflight){run[k], handles[k], bufs[k], 1, 1, run[k] == id};
+        f->ahead_bytes += sizes[k];
+        count_read(f, store_brick(f->s, run[k]), 1);
+    }
+    f->st.direct_reads += rc == 0;
+    return rc;
+}
+
 /* Starts Gets, and with direct reads on reads, for the next bricks of the
  * list (not the replicated part's: those are in memory), up to
- * FETCH_AHEAD in flight, while the RAM budget allows. */
+ * FETCH_AHEAD requests in flight, while the RAM budget allows. */
 static void top_up(struct fetcher *f)
 {
-    while (f->nahead < FETCH_AHEAD && f->nlost + f->nahead + 1 < FETCH_LOST &&
+    while (requests_ahead(f) < FETCH_AHEAD && f->nahead < FETCH_AHEAD_BRICKS &&
            f->cursor < f->nlist) {
         int64_t id = f->list[f->cursor];
         const struct store_brick *b = store_brick(f->s, id);
@@ -257,6 +376,8 @@ static void top_up(struct fetcher *f)
             f->cursor++;
             continue;
         }
+        if (!local && f->nlost + gets_ahead(f) + 1 >= FETCH_LOST)
+            return;
         /* the reader's threads never open a file: acquire() reports */
         if (local && store_open_shard(f->s, b->shard) < 0) {
             bw_errclear();
@@ -267,16 +388,25 @@ static void top_up(struct fetcher *f)
         if (!buf)
             return;          /* budget full of pinned bricks: later */
         int direct = local && wants_direct(f, id, b);
-        int h = local ? reader_start(f->rd, id, buf, (size_t)b->size, direct)
+        if (direct) {
+            if (start_run(f, id, buf) < 0) {
+                bw_errclear();
+                return;      /* acquire() will try again and report */
+            }
+            f->cursor++;
+            continue;
+        }
+        int h = local ? reader_start(f->rd, id, buf, (size_t)b->size, 0)
                       : f->remote.start(f->remote.ctx, id, buf, (size_t)b->size);
         if (h < 0) {
             ramcache_drop(f->rc, id);
             bw_errclear();
             return;          /* acquire() will try again and report */
         }
-        f->ahead[f->nahead++] = (struct inflight){id, h, buf, local, direct};
+        f->ahead[f->nahead++] = (struct inflight){id, h, buf, local, 0, 1};
+        f->ahead_bytes += b->size;
         if (local) {
-            count_read(f, b, direct);
+            count_read(f, b, 0);
         } else {
             f->st.remote_gets++;
             f->st.remote_bytes += b->size;
@@ -289,6 +419,9 @@ static void prefetch(void *ctx, const int64_t *ids, int64_t n)
 {
     struct fetcher *f = ctx;
     drain(f);
+    if (f->lpos)
+        for (int64_t i = 0; i < f->nlist; i++)
+            f->lpos[f->list[i]] = -1;
     f->nlist = f->cursor = 0;
     if ((!f->has_remote && !f->rd) || n == 0)
         return;
@@ -301,6 +434,9 @@ static void prefetch(void *ctx, const int64_t *ids, int64_t n)
     }
     memcpy(f->list, ids, sizeof *ids * (size_t)n);
     f->nlist = n;
+    if (f->lpos)
+        for (int64_t i = 0; i < n; i++)
+            f->lpos[ids[i]] = i;
     top_up(f);
 }
 
@@ -362,6 +498,7 @@ static void *take_inflight(struct fetcher *f, int64_t id)
             continue;
         struct inflight in = f->ahead[i];
         f->ahead[i] = f->ahead[--f->nahead];
+        f->ahead_bytes -= (size_t)store_brick(f->s, id)->size;
         double t0 = bw_now();
         int rc = wait_inflight(f, &in);
         int kept = rc < 0 && park(f, in);   /* the Get may still write in.buf */
@@ -395,6 +532,7 @@ static int read_local(struct fetcher *f, int64_t id, const struct store_brick *b
                                               f->bounce_size)
                     : store_read_brick(f->s, id, p, (size_t)b->size);
     count_read(f, b, direct);
+    f->st.direct_reads += direct;
     f->st.local_s += bw_now() - t0;
     if (rc == 0)
         ledger_note(f, id, b, direct);
@@ -453,12 +591,12 @@ static const void *acquire(void *ctx, int64_t id)
         rc = read_local(f, id, b, p);
     } else {
         double t0 = bw_now();
-        int h = f->nlost + f->nahead < FETCH_LOST
+        int h = f->nlost + gets_ahead(f) < FETCH_LOST
                     ? f->remote.start(f->remote.ctx, id, p, (size_t)b->size)
                     : bw_error(BW_EMPI, "fetch: brick %lld: %d failed Gets may still be writing; "
                                "no more remote reads", (long long)id, f->nlost);
         rc = h < 0 ? h : f->remote.wait(f->remote.ctx, h);
-        if (h >= 0 && rc < 0 && park(f, (struct inflight){id, h, p, 0, 0}))
+        if (h >= 0 && rc < 0 && park(f, (struct inflight){id, h, p, 0, 0, 1}))
             return failed(f, rc);   /* the Get may still write p: p stays */
         if (rc == 0)
             rc = store_check_brick(f->s, id, p);
@@ -590,7 +728,7 @@ void fetcher_set_prefetch_hook(struct fetcher *f, void (*hook)(void *ctx, int64_
 static int prefetch_one(struct fetcher *f, int64_t id, const struct store_brick *b)
 {
     int local = is_local(f, b);
-    if (!local && f->nlost + f->nahead + 1 >= FETCH_LOST)
+    if (!local && f->nlost + gets_ahead(f) + 1 >= FETCH_LOST)
         return 0;
     void *p = ramcache_alloc_spare(f->rc, id, (size_t)b->size);
     if (!p)
@@ -602,7 +740,7 @@ static int prefetch_one(struct fetcher *f, int64_t id, const struct store_brick 
         double t0 = bw_now();
         int h = f->remote.start(f->remote.ctx, id, p, (size_t)b->size);
         rc = h < 0 ? h : f->remote.wait(f->remote.ctx, h);
-        if (h >= 0 && rc < 0 && park(f, (struct inflight){id, h, p, 0, 0}))
+        if (h >= 0 && rc < 0 && park(f, (struct inflight){id, h, p, 0, 0, 1}))
             return -1;      /* the Get may still write p: p stays pinned */
         if (rc == 0)
             rc = store_check_brick(f->s, id, p);
@@ -679,6 +817,51 @@ static void drop_pages(void *ctx, int64_t id)
     store_drop_brick(f->s, id);
 }
 
+struct file_key { int64_t shard, id; uint64_t offset; };
+
+static int cmp_file_key(const void *a, const void *b)
+{
+    const struct file_key *x = a, *y = b;
+    if (x->shard != y->shard)
+        return x->shard < y->shard ? -1 : 1;
+    return x->offset < y->offset ? -1 : x->offset > y->offset;
+}
+
+/* file_prev, file_next and lpos (the fetcher's comment), for runs. */
+static int link_files(struct fetcher *f)
+{
+    int64_t n = store_layout(f->s)->nbricks, nk = 0;
+    struct file_key *k = malloc(sizeof *k * (size_t)(n + 1));
+    f->file_prev = malloc(sizeof *f->file_prev * (size_t)(n + 1));
+    f->file_next = malloc(sizeof *f->file_next * (size_t)(n + 1));
+    f->lpos = malloc(sizeof *f->lpos * (size_t)(n + 1));
+    if (!k || !f->file_prev || !f->file_next || !f->lpos) {
+        free(k);
+        free(f->file_prev);
+        free(f->file_next);
+        free(f->lpos);
+        f->file_prev = f->file_next = f->lpos = NULL;
+        return bw_error(BW_ENOMEM, "fetch: no memory for the order of %lld bricks", (long long)n);
+    }
+    for (int64_t i = 0; i < n; i++) {
+        const struct store_brick *b = store_brick(f->s, i);
+        f->file_prev[i] = f->file_next[i] = f->lpos[i] = -1;
+        if (b->shard != STORE_REPLICATED)
+            k[nk++] = (struct file_key){b->shard, i, b->offset};
+    }
+    for (int64_t i = 0; i < f->nlist; i++)
+        f->lpos[f->list[i]] = i;
+    qsort(k, (size_t)nk, sizeof *k, cmp_file_key);
+    for (int64_t i = 1; i < nk; i++)
+        if (k[i].shard == k[i - 1].shard &&
+            k[i].offset == k[i - 1].offset + store_brick(f->s, k[i - 1].id)->size) {
+            f->file_next[k[i - 1].id] = k[i].id;
+            f->file_prev[k[i].id] = k[i - 1].id;
+        }
+    free(k);
+    return 0;
+}
+
 int fetcher_set_direct(struct fetcher *f, int nthreads)
 {
     drain(f);
@@ -693,9 +876,9 @@ int fetcher_set_direct(struct fetcher *f, int nthreads)
     f->bounce_size = store_direct_bounce_size(f->s);
     if (!(f->bounce = aligned_alloc(STORE_DIRECT_ALIGN, f->bounce_size)))
         return bw_error(BW_ENOMEM, "fetch: no memory for a %zu-byte read buffer", f->bounce_size);
-    if (!(f->rd = reader_create(f->s, nthreads, FETCH_AHEAD)))
+    if (!(f->rd = reader_create(f->s, nthreads, FETCH_AHEAD_BRICKS, FETCH_RUN_BYTES)))
         return -BW_ENOMEM;
-    return 0;
+    return f->file_next ? 0 : link_files(f);
 }
 
 int fetcher_set_page_budget(struct fetcher *f, size_t budget)

@@ -59,8 +59,9 @@ struct fetch_stats {
     /* of local_bytes: the shard bytes the page-cache ledger held when they
      * were read (fetcher_set_page_budget): from memory, not the disk */
     uint64_t page_hit_bytes;
-    /* of local_bytes: read past the page cache (fetcher_set_direct) */
-    uint64_t direct_bytes;
+    /* of local_bytes: read past the page cache (fetcher_set_direct), in
+     * direct_reads requests (a run of bricks is one) */
+    uint64_t direct_bytes, direct_reads;
 };
 
 struct fetcher;
@@ -91,10 +92,13 @@ int fetcher_set_page_budget(struct fetcher *f, size_t budget);
 /* Direct reads, nthreads > 0: the bricks of this rank's own shards (and
  * its node's, fetcher_read_shard) that a tile is about to draw are read on
  * nthreads threads of their own (reader.h), in the pipeline the Gets use
- * (FETCH_AHEAD in flight in all), and those the page-cache ledger would
- * not keep (pagekeep_admits; all of them without a ledger) are read past
- * the page cache (store_read_brick_direct), as are such bricks read on
- * demand.  Why: a frame that streams from the disk through the page cache
+ * (FETCH_AHEAD requests in flight in all), and those the page-cache ledger
+ * would not keep (pagekeep_admits; all of them without a ledger) are read
+ * past the page cache (store_read_brick_direct), as are such bricks read
+ * on demand.  A read ahead past the page cache takes with it the bricks
+ * beside it in its shard's file that the list draws soon, in one request
+ * of up to 4 MiB (store_read_run_direct; stat direct_reads counts the
+ * requests).  Why: a frame that streams from the disk through the page cache
  * pays the kernel about a CPU-second a GB to fill and reclaim it
  * (perf/RESULTS.md, out of core: direct reads).  Pictures are the same.
  * 0 turns it off (the default).  0, or -BW_ENOMEM with a message. */

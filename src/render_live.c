@@ -195,7 +195,14 @@ static int stats_answer(struct job *j, int frame, int pass, int pictures, char *
     if (j->rank != 0)
         return 0;
     const char *rows = j->size > 1 ? all : line;
-    size_t cap = strlen(rows) * 4 + 256;
+    /* each row's values, and per row each column's name, quotes, colon,
+     * comma and the braces */
+    size_t names = 0, nrows = 1;
+    for (int c = 0; c < STATS_NCOLS; c++)
+        names += strlen(stats_column(c)->name) + 4;
+    for (const char *q = rows; *q; q++)
+        nrows += *q == '\n';
+    size_t cap = strlen(rows) + nrows * (names + 3) + 256;
     char *buf = malloc(cap);
     if (!buf) {
         free(all);

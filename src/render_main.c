@@ -862,6 +862,7 @@ int job_render_pass(struct job *j, int frame, const struct view *v, int pass, in
     r.ram_hit_bytes = (int64_t)(f1.ram_hit_bytes - f0.ram_hit_bytes);
     r.page_hit_bytes = (int64_t)(f1.page_hit_bytes - f0.page_hit_bytes);
     r.direct_bytes = (int64_t)(f1.direct_bytes - f0.direct_bytes);
+    r.direct_reads = (int64_t)(f1.direct_reads - f0.direct_reads);
     r.prefetch_bytes = (int64_t)(f1.prefetch_bytes - f0.prefetch_bytes);
     r.prefetch_used_bytes = (int64_t)(f1.prefetch_used_bytes - f0.prefetch_used_bytes);
     /* the hint thread runs on its own: what it hinted since the last row */

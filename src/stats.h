@@ -93,7 +93,9 @@
       "of disk_bytes: bytes the page-cache budget had kept from an earlier read (--page-mem): " \
       "read from memory, not the disk")                                                    \
     X(DIRECT_BYTES, direct_bytes, I64, SUM, STATS_FMT_I64,                                  \
-      "of disk_bytes: bytes read past the page cache (--direct-io)")
+      "of disk_bytes: bytes read past the page cache (--direct-io)")                       \
+    X(DIRECT_READS, direct_reads, I64, SUM, STATS_FMT_I64,                                  \
+      "requests that read direct_bytes (a run of bricks adjacent in a shard file is one)")
 
 enum stats_type { STATS_I64, STATS_F64 };
 enum stats_sum { STATS_NONE, STATS_SUM, STATS_MAX };

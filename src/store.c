@@ -871,6 +871,44 @@ static int read_dropped(struct store *s, int64_t id, void *buf, size_t bufsize)
     return rc;
 }
 
+/* len bytes at offset off of shard's file, past the page cache, into bounce
+ * (aligned reads around them): 0 with *data at the first byte; 1 when the
+ * file system refused (EINVAL at read time, or a short read mid-file): read
+ * through the page cache instead; negative with message. */
+static int pread_direct(struct store *s, int shard, uint64_t off, uint64_t len, void *bounce,
+                        size_t bounce_size, const char **data)
+{
+    uint64_t lo = off / STORE_DIRECT_ALIGN * STORE_DIRECT_ALIGN, hi = align_up(off + len);
+    if ((uintptr_t)bounce % STORE_DIRECT_ALIGN != 0 || bounce_size < hi - lo)
+        return bw_error(BW_EARG, "%s: direct read of %llu bytes at offset %llu needs %llu "
+                        "aligned bytes, bounce buffer has %zu", s->shard_path[shard],
+                        (unsigned long long)len, (unsigned long long)off,
+                        (unsigned long long)(hi - lo), bounce_size);
+    const char *path = s->shard_path[shard];
+    uint64_t need = off + len - lo, got = 0;
+    while (got < need) {
+        ssize_t r = pread(s->direct_fd[shard], (char *)bounce + got, (size_t)(hi - lo - got),
+                          (off_t)(lo + got));
+        if (r < 0 && errno == EINTR)
+            continue;
+        if (r < 0 && errno == EINVAL)
+            return 1;
+        if (r < 0)
+            return bw_error(BW_EIO, "%s: direct read of %llu bytes at offset %llu failed: %s",
+                            path, (unsigned long long)(hi - lo - got),
+                            (unsigned long long)(lo + got), strerror(errno));
+        if (r == 0)
+            return bw_error(BW_EFORMAT, "%s: truncated: needs %llu more bytes at offset %llu",
+                            path, (unsigned long long)(need - got),
+                            (unsigned long long)(lo + got));
+        got += (uint64_t)r;
+        if (got % STORE_DIRECT_ALIGN != 0 && got < need)
+            return 1;
+    }
+    *data = (const char *)bounce + (off - lo);
+    return 0;
+}
+
 int store_read_brick_direct(struct store *s, int64_t id, void *buf, size_t bufsize,
                             void *bounce, size_t bounce_size)
 {
@@ -882,35 +920,59 @@ int store_read_brick_direct(struct store *s, int64_t id, void *buf, size_t bufsi
     if (bufsize < b->size)
         return bw_error(BW_EARG, "brick %lld: buffer of %zu bytes, needs %llu", (long long)id,
                         bufsize, (unsigned long long)b->size);
-    uint64_t lo = b->offset / STORE_DIRECT_ALIGN * STORE_DIRECT_ALIGN;
-    uint64_t hi = align_up(b->offset + b->size);
-    if ((uintptr_t)bounce % STORE_DIRECT_ALIGN != 0 || bounce_size < hi - lo)
-        return bw_error(BW_EARG, "brick %lld: direct read needs %llu aligned bytes, bounce "
-                        "buffer has %zu", (long long)id, (unsigned long long)(hi - lo),
-                        bounce_size);
-    const char *path = s->shard_path[b->shard];
-    uint64_t need = b->offset + b->size - lo, got = 0;
-    while (got < need) {
-        ssize_t r = pread(s->direct_fd[b->shard], (char *)bounce + got, (size_t)(hi - lo - got),
-                          (off_t)(lo + got));
-        if (r < 0 && errno == EINTR)
-            continue;
-        if (r < 0 && errno == EINVAL)   /* refused after all: the page cache */
-            return read_dropped(s, id, buf, bufsize);
-        if (r < 0)
-            return bw_error(BW_EIO, "%s: direct read of %llu bytes at offset %llu failed: %s",
-                            path, (unsigned long long)(hi - lo - got),
-                            (unsigned long long)(lo + got), strerror(errno));
-        if (r == 0)
-            return bw_error(BW_EFORMAT, "%s: truncated: needs %llu more bytes at offset %llu",
-                            path, (unsigned long long)(need - got),
-                            (unsigned long long)(lo + got));
-        got += (uint64_t)r;
-        if (got % STORE_DIRECT_ALIGN != 0 && got < need)   /* a short read mid-file */
-            return read_dropped(s, id, buf, bufsize);
-    }
-    memcpy(buf, (char *)bounce + (b->offset - lo), (size_t)b->size);
+    const char *p;
+    int rc = pread_direct(s, b->shard, b->offset, b->size, bounce, bounce_size, &p);
+    if (rc > 0)
+        return read_dropped(s, id, buf, bufsize);
+    if (rc < 0)
+        return rc;
+    memcpy(buf, p, (size_t)b->size);
     return store_check_brick(s, id, buf);
+}
+
+/* Bytes of the run ids[0..n) when it can be one direct request: sharded
+ * bricks of one shard open for direct reads, each at the offset where the
+ * one before ends; else 0. */
+static uint64_t run_bytes(const struct store *s, const int64_t *ids, int n)
+{
+    const struct store_brick *b0 = store_brick(s, ids[0]);
+    if (!b0 || b0->shard == STORE_REPLICATED || s->shard_fd[b0->shard] < 0 ||
+        s->direct_fd[b0->shard] < 0)
+        return 0;
+    uint64_t end = b0->offset + b0->size;
+    for (int i = 1; i < n; i++) {
+        const struct store_brick *b = store_brick(s, ids[i]);
+        if (!b || b->shard != b0->shard || b->offset != end)
+            return 0;
+        end += b->size;
+    }
+    return end - b0->offset;
+}
+
+void store_read_run_direct(struct store *s, const int64_t *ids, int n, void *const *bufs,
+                           void *bounce, size_t bounce_size,
+                           void (*done)(void *ctx, int i, int rc), void *ctx)
+{
+    uint64_t len = n > 1 ? run_bytes(s, ids, n) : 0;
+    const char *p = NULL;
+    int rc = len ? pread_direct(s, store_brick(s, ids[0])->shard, store_brick(s, ids[0])->offset,
+                                len, bounce, bounce_size, &p)
+                 : 1;
+    for (int i = 0; i < n; i++) {
+        const struct store_brick *b = store_brick(s, ids[i]);
+        if (rc > 0) {               /* brick by brick, as store_read_brick_direct */
+            size_t size = b ? (size_t)b->size : 0;
+            done(ctx, i, len ? read_dropped(s, ids[i], bufs[i], size)
+                             : store_read_brick_direct(s, ids[i], bufs[i], size, bounce,
+                                                       bounce_size));
+        } else if (rc < 0) {
+            done(ctx, i, rc);       /* the message stays recorded */
+        } else {
+            memcpy(bufs[i], p, (size_t)b->size);
+            p += b->size;
+            done(ctx, i, store_check_brick(s, ids[i], bufs[i]));
+        }
+    }
 }
 
 size_t store_direct_bounce_size(const struct store *s)
@@ -920,6 +982,13 @@ size_t store_direct_bounce_size(const struct store *s)
         if (s->bricks[i].shard != STORE_REPLICATED && s->bricks[i].size > m)
             m = (size_t)s->bricks[i].size;
     return (size_t)align_up(m + STORE_DIRECT_ALIGN);   /* an unaligned start spans one more */
+}
+
+size_t store_direct_run_bounce_size(const struct store *s, size_t run_bytes)
+{
+    size_t one = store_direct_bounce_size(s);
+    size_t run = (size_t)align_up((uint64_t)run_bytes + STORE_DIRECT_ALIGN);
+    return run > one ? run : one;
 }
 
 void store_drop_brick(struct store *s, int64_t id)

@@ -185,6 +185,24 @@ int store_read_brick_direct(struct store *s, int64_t id, void *buf, size_t bufsi
 /* Bytes a bounce buffer needs for any sharded brick of s (a multiple of
  * STORE_DIRECT_ALIGN, as aligned_alloc wants). */
 size_t store_direct_bounce_size(const struct store *s);
+/* A run of bricks read past the page cache in one request, where they can
+ * be: ids[0..n) sharded bricks of one shard, each at the offset in its
+ * file where the one before ends, into bufs[i] (room for brick ids[i]'s
+ * bytes).  This disk serves large direct requests at twice the rate of
+ * one brick's: 4 MiB ones at 1.3-1.6 GB/s where 512 KiB ones got 0.6-0.9
+ * (perf/RESULTS.md, out of core: runs of bricks).  bounce (aligned) needs
+ * store_direct_run_bounce_size() of the run's bytes.  Then each brick's
+ * CRC is checked, and done(ctx, i, rc) is called once for each brick, in
+ * order, with store_read_brick_direct's result for it (its message
+ * recorded on this thread while done runs).  Bricks that are not such a
+ * run, or a file system that refuses, are read one by one as
+ * store_read_brick_direct reads them.  Thread safe as that one. */
+void store_read_run_direct(struct store *s, const int64_t *ids, int n, void *const *bufs,
+                           void *bounce, size_t bounce_size,
+                           void (*done)(void *ctx, int i, int rc), void *ctx);
+/* Bytes a bounce buffer needs for runs of up to run_bytes bytes and for
+ * any single brick (a multiple of STORE_DIRECT_ALIGN). */
+size_t store_direct_run_bounce_size(const struct store *s, size_t run_bytes);
 /* On: shard files are also opened for direct reads (now and when opened
  * later), and the kernel's readahead is off on their buffered reads
  * (POSIX_FADV_RANDOM, as store_set_hinted does, but not on their

@@ -345,10 +345,12 @@ static void test_direct_reads(void **state)
     store_close(s);
 }
 
-/* The tile's list read ahead on 2 reader threads, direct: FETCH_AHEAD (8)
- * reads start with the list, one more with each acquire, each acquire gets the store's bytes, every
- * byte read is counted as direct (no ledger), and a damaged brick in the
- * list is reported once and stood in for by its parent. */
+/* The tile's list read ahead on 2 reader threads, direct: each request
+ * takes the run of bricks before it in its shard's file (the list walks
+ * the files backwards), so the whole list is in flight at once in a few
+ * requests; each acquire gets the store's bytes, every brick is read once
+ * and counted as direct (no ledger), and a damaged brick in a run is
+ * reported once and stood in for by its parent. */
 static void test_reader_pipeline(void **state)
 {
     (void)state;
@@ -378,7 +380,17 @@ static void test_reader_pipeline(void **state)
     struct fetch_stats st;
     src.prefetch(src.ctx, ids, n);
     fetcher_get_stats(f, &st);
-    assert_int_equal(st.local_reads, 8);   /* FETCH_AHEAD started */
+    /* The finest level ends each shard's file, so a shard's bricks of the
+     * list are one run of the file: READER_MAX_RUN bricks a request. */
+    int per_shard[8] = {0}, runs = 0;
+    assert_true(store_meta(s)->nshards <= 8);
+    for (int64_t i = 0; i < n; i++)
+        per_shard[store_brick(s, ids[i])->shard]++;
+    for (int k = 0; k < 8; k++)
+        runs += (per_shard[k] + READER_MAX_RUN - 1) / READER_MAX_RUN;
+    assert_true(runs <= 8 && runs < n);
+    assert_int_equal(st.direct_reads, runs);   /* all of the list in flight */
+    assert_int_equal(st.local_reads, n);
     unsigned char *want = malloc(largest);
     assert_non_null(want);
     capture_begin();
@@ -386,7 +398,7 @@ static void test_reader_pipeline(void **state)
         const void *p = src.acquire(src.ctx, ids[i]);
         if (i == 0) {   /* one taken, one more started */
             fetcher_get_stats(f, &st);
-            assert_int_equal(st.local_reads, 9);
+            assert_int_equal(st.direct_reads, runs);   /* nothing left to start */
         }
         if (ids[i] == bad) {
             assert_null(p);
@@ -413,10 +425,52 @@ static void test_reader_pipeline(void **state)
     assert_int_equal(st.local_reads, n + 1);
     assert_int_equal(st.local_bytes, all);
     assert_int_equal(st.direct_bytes, all);
+    assert_true(st.direct_reads < st.local_reads);
     assert_int_equal(st.corrupt_bricks, 1);
     fetcher_destroy(f);
     free(want);
     flip(s, bad, 5);
+    store_close(s);
+}
+
+/* Bricks no two of which are neighbours in a shard's file (every other
+ * one of each shard's finest bricks): no runs, so the pipeline's depth
+ * shows: FETCH_AHEAD (8) requests start with the list, one more with each
+ * acquire, each one brick. */
+static void test_reader_pipeline_depth(void **state)
+{
+    (void)state;
+    struct store *s = store_open(dir);
+    assert_non_null(s);
+    const struct oct_level *lv = &store_layout(s)->level[store_layout(s)->nlevels - 1];
+    int64_t ids[64], n = 0;
+    int seen[8] = {0};
+    for (int64_t i = 0; i < lv->count; i++) {
+        int k = store_brick(s, lv->first + i)->shard;
+        if (k >= 0 && seen[k]++ % 2 == 0)
+            ids[n++] = lv->first + i;
+    }
+    assert_true(n > 12);
+    struct fetcher *f = fetcher_create(s, 16u << 20, NULL);
+    assert_non_null(f);
+    assert_int_equal(fetcher_set_direct(f, 2), 0);
+    struct brick_source src;
+    fetcher_source(f, &src);
+    struct fetch_stats st;
+    src.prefetch(src.ctx, ids, n);
+    fetcher_get_stats(f, &st);
+    assert_int_equal(st.direct_reads, 8);
+    assert_int_equal(st.local_reads, 8);
+    for (int64_t i = 0; i < n; i++) {
+        const void *p = src.acquire(src.ctx, ids[i]);
+        assert_non_null(p);
+        assert_int_equal(store_check_brick(s, ids[i], p), 0);
+        src.release(src.ctx, ids[i]);
+        fetcher_get_stats(f, &st);
+        assert_int_equal(st.local_reads, i + 9 < n ? i + 9 : n);
+    }
+    assert_int_equal(st.direct_reads, n);
+    fetcher_destroy(f);
     store_close(s);
 }
 
@@ -431,9 +485,9 @@ static void test_reader_slots(void **state)
     for (int64_t id = 0; id < store_layout(s)->nbricks; id++)
         if (store_brick(s, id)->shard >= 0)
             assert_int_equal(store_open_shard(s, store_brick(s, id)->shard), 0);
-    assert_null(reader_create(s, 0, 4));
-    assert_null(reader_create(s, 1, READER_MAX_SLOTS + 1));
-    struct reader *r = reader_create(s, 1, 2);
+    assert_null(reader_create(s, 0, 4, 0));
+    assert_null(reader_create(s, 1, READER_MAX_SLOTS + 1, 0));
+    struct reader *r = reader_create(s, 1, 2, 0);
     assert_non_null(r);
     size_t n = 0;   /* room for the largest brick */
     for (int64_t id = 0; id < store_layout(s)->nbricks; id++)
@@ -463,6 +517,75 @@ static void test_reader_slots(void **state)
         assert_non_null(strstr(bw_errmsg(), "CRC"));
     }
     flip(s, a, 9);
+    reader_destroy(r);
+    free(buf);
+    free(want);
+    store_close(s);
+}
+
+/* Runs on the reader: three bricks that follow one another in a shard's
+ * file in one request, the middle one damaged, and three that do not
+ * (read one by one); each brick's own result and bytes. */
+static void test_reader_runs(void **state)
+{
+    (void)state;
+    struct store *s = store_open(dir);
+    assert_non_null(s);
+    const struct oct_level *lv = &store_layout(s)->level[store_layout(s)->nlevels - 1];
+    int64_t run[3], apart[3];
+    int nr = 0, na = 0;
+    for (int64_t i = 0; i < lv->count; i++) {
+        const struct store_brick *b = store_brick(s, lv->first + i);
+        if (b->shard == 0 && nr < 3)
+            run[nr++] = lv->first + i;
+        else if (b->shard == 1 && na < 3 && i % 2 == 0)
+            apart[na++] = lv->first + i;
+    }
+    assert_int_equal(nr, 3);
+    assert_int_equal(na, 3);
+    size_t size[3], bytes = 0;
+    for (int k = 0; k < 3; k++) {
+        size[k] = (size_t)store_brick(s, run[k])->size;
+        bytes += size[k];
+        if (k > 0)
+            assert_int_equal(store_brick(s, run[k])->offset,
+                             store_brick(s, run[k - 1])->offset + size[k - 1]);
+    }
+    assert_int_equal(store_open_shard(s, 0), 0);
+    assert_int_equal(store_open_shard(s, 1), 0);
+    store_set_direct(s, 1);
+    struct reader *r = reader_create(s, 1, 6, bytes);
+    assert_non_null(r);
+    size_t m = 0;
+    for (int64_t id = 0; id < store_layout(s)->nbricks; id++)
+        m = store_brick(s, id)->size > m ? store_brick(s, id)->size : m;
+    unsigned char *buf = malloc(6 * m), *want = malloc(m);
+    assert_non_null(buf);
+    assert_non_null(want);
+    void *bufs[6];
+    size_t sizes[6];
+    for (int k = 0; k < 6; k++) {
+        bufs[k] = buf + (size_t)k * m;
+        sizes[k] = m;
+    }
+    flip(s, run[1], 7);
+    int h[6];
+    assert_int_equal(reader_start_run(r, run, bufs, sizes, 3, 1, h), 0);
+    assert_int_equal(reader_start_run(r, apart, bufs + 3, sizes + 3, 3, 1, h + 3), 0);
+    assert_int_equal(reader_start_run(r, run, bufs, sizes, 1, 1, h), -BW_ERANGE);   /* full */
+    assert_int_equal(reader_start_run(r, run, bufs, sizes, READER_MAX_RUN + 1, 1, h), -BW_EARG);
+    for (int k = 0; k < 6; k++) {
+        int64_t id = k < 3 ? run[k] : apart[k - 3];
+        if (k == 1) {
+            assert_int_equal(reader_wait(r, h[k]), -BW_ECHECKSUM);
+            assert_non_null(strstr(bw_errmsg(), "CRC"));
+            continue;
+        }
+        assert_int_equal(reader_wait(r, h[k]), 0);
+        assert_int_equal(store_read_brick(s, id, want, m), 0);
+        assert_memory_equal(bufs[k], want, store_brick(s, id)->size);
+    }
+    flip(s, run[1], 7);
     reader_destroy(r);
     free(buf);
     free(want);
@@ -948,6 +1071,8 @@ int main(void)
         cmocka_unit_test(test_damaged_root_has_no_stand_in),
         cmocka_unit_test(test_direct_reads),
         cmocka_unit_test(test_reader_pipeline),
+        cmocka_unit_test(test_reader_pipeline_depth),
+        cmocka_unit_test(test_reader_runs),
         cmocka_unit_test(test_reader_slots),
         cmocka_unit_test(test_direct_with_ledger),
         cmocka_unit_test(test_remote_damage),

@@ -27,7 +27,7 @@ static const char *const want_names[] = {
     "lod_coarsened", "level_changes", "levels", "bricks_fetched", "corrupt_bricks",
     "prefetch_bytes", "prefetch_used_bytes", "anon_rss_peak_mib", "device_hit_bytes",
     "ram_hit_bytes", "readahead_bytes", "page_hit_bytes",
-    "direct_bytes",
+    "direct_bytes", "direct_reads",
 };
 #define NWANT ((int)(sizeof want_names / sizeof want_names[0]))
 
@@ -218,7 +218,7 @@ static void test_row_round_trip(void **state)
     assert_true(stats_format_row(&z, line, sizeof line) > 0);
     assert_string_equal(line, "0,0,0,0,0,0,0,0,0,0,0,0,0.000000,0,0,0.000000,0.000000,"
                               "0.000000,0.000000,0.000000,0.000000,0.000000,0.000000,0.0,0.0,"
-                              "0,0,0,0,0,0,0,0.0,0,0,0,0,0\n");
+                              "0,0,0,0,0,0,0,0.0,0,0,0,0,0,0\n");
     /* too small: refused with the column named, no partial line */
     bw_errclear();
     assert_int_equal(stats_format_row(&z, line, 8), -BW_ERANGE);

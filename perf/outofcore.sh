@@ -67,7 +67,13 @@
 #   of the run repeats it),run_from_disk_bytes (from_disk_bytes summed
 #   over the run's frames),direct_bytes (of disk_bytes: read past the page
 #   cache, --direct-io),direct_reads (the requests that read them: a run
-#   of bricks adjacent in a shard file is one)
+#   of bricks adjacent in a shard file is one),model_pipelined_s (the
+#   same terms as model_s, but with the reads on the reader threads
+#   (--direct-io on, mode on) the frame is the longer of the two sides:
+#   max(bytes from the disk / B_src, page_hit_bytes / the warm Get rate +
+#   upload_s + kernel_s), the disk beside the rendering thread),
+#   measured_over_pipelined (frame_s / model_pipelined_s; mode off reads
+#   on the rendering thread, so there model_s, the sum, is its model)
 #
 # Mode on runs the defaults (prefetch, readahead, --page-mem auto,
 # --direct-io on); mode off turns the four off.
@@ -217,7 +223,7 @@ AVAIL=$(awk '/^MemAvailable:/ {printf "%.0f", $2 * 1024}' /proc/meminfo)
 printf '{"tiles": [2, 2], "tile_px": [512, 384], "mullion_px": [8, 8]}\n' > "$WORK/wall.json"
 WALL=2x2
 [ "$QUICK" = 1 ] && WALL=$WORK/wall.json
-echo "level,mode,frame,frame_s,kernel_s,bricks_drawn,device_hit_bytes,ram_hit_bytes,fetched_bytes,remote_bytes,disk_bytes,prefetch_bytes,prefetch_used_bytes,readahead_bytes,dev_hit_rate,ram_hit_rate,disk_mb_s,dd_mb_s,model_disk_s,model_s,measured_over_model,measured_over_disk_model,scatter_mb_s,measured_over_scatter_model,frames_note,machine,dd_min_mb_s,dd_max_mb_s,dd_same_mb_s,dd_same_second_mb_s,dd_same_min_mb_s,dd_same_max_mb_s,model_same_s,measured_over_same_dd,page_hit_bytes,from_disk_bytes,model_all_disk_s,run_device_read_bytes,run_from_disk_bytes,direct_bytes,direct_reads" > "$out"
+echo "level,mode,frame,frame_s,kernel_s,bricks_drawn,device_hit_bytes,ram_hit_bytes,fetched_bytes,remote_bytes,disk_bytes,prefetch_bytes,prefetch_used_bytes,readahead_bytes,dev_hit_rate,ram_hit_rate,disk_mb_s,dd_mb_s,model_disk_s,model_s,measured_over_model,measured_over_disk_model,scatter_mb_s,measured_over_scatter_model,frames_note,machine,dd_min_mb_s,dd_max_mb_s,dd_same_mb_s,dd_same_second_mb_s,dd_same_min_mb_s,dd_same_max_mb_s,model_same_s,measured_over_same_dd,page_hit_bytes,from_disk_bytes,model_all_disk_s,run_device_read_bytes,run_from_disk_bytes,direct_bytes,direct_reads,model_pipelined_s,measured_over_pipelined" > "$out"
 
 for L in $LEVELS; do
   DDS=""; SCS=""; SAMES=""; SAME2S=""
@@ -284,14 +290,17 @@ for L in $LEVELS; do
           model = io / (src * 1e6) + ph[f] / (get * 1e6) + us[f] + ks[f]
           rate = fs[f] > 0 ? all_io / fs[f] / 1e6 : 0
           om = model > 0 ? fs[f] / model : 0
+          rd = io / (src * 1e6); rest = model - rd
+          pipe = rd > rest ? rd : rest
+          op = pipe > 0 ? fs[f] / pipe : 0
           od = mdisk > 0 ? fs[f] / mdisk : 0
           osc = io > 0 && sc > 0 ? fs[f] / (io / (sc * 1e6)) : 0
           msame = io / (same * 1e6)
           osame = msame > 0 ? fs[f] / msame : 0
-          printf "%s,%s,%d,%.3f,%.3f,%d,%.0f,%.0f,%.0f,%.0f,%.0f,%.0f,%.0f,%.0f,%.3f,%.3f,%.1f,%s,%.3f,%.3f,%.3f,%.3f,%s,%.3f,%s,%s,%s,%s,%s,%s,%s,%s,%.3f,%.3f,%.0f,%.0f,%.3f,%s,%.0f,%.0f,%.0f\n",
+          printf "%s,%s,%d,%.3f,%.3f,%d,%.0f,%.0f,%.0f,%.0f,%.0f,%.0f,%.0f,%.0f,%.3f,%.3f,%.1f,%s,%.3f,%.3f,%.3f,%.3f,%s,%.3f,%s,%s,%s,%s,%s,%s,%s,%s,%.3f,%.3f,%.0f,%.0f,%.3f,%s,%.0f,%.0f,%.0f,%.3f,%.3f\n",
             L, mode, f, fs[f], ks[f], bd[f], dh[f], rh[f], fetched, rb[f], db[f], pb[f], pu[f], ra[f],
             devr, ramr, rate, dd, mdisk, model, om, od, sc, osc, note, mach, ddlo, ddhi,
-            same, same2, samelo, samehi, msame, osame, ph[f], io, mall, devread, runio, xb[f], xr[f]
+            same, same2, samelo, samehi, msame, osame, ph[f], io, mall, devread, runio, xb[f], xr[f], pipe, op
         }
       }' >> "$out"
   done
@@ -303,11 +312,11 @@ for L in $LEVELS; do
   for mode in on off; do
     # (our own CSV, not a stats file: its path unquoted, which
     # tests/stats_cols.sh does not take for a stats read)
-    sh tools/csvcol.sh ${out} level mode frame frame_s dev_hit_rate ram_hit_rate measured_over_model measured_over_disk_model fetched_bytes measured_over_scatter_model dd_mb_s scatter_mb_s dd_min_mb_s dd_max_mb_s measured_over_same_dd dd_same_mb_s dd_same_min_mb_s dd_same_max_mb_s |
-      awk -F, -v L="$L" -v m="$mode" '$1 == L && $2 == m && $3 >= 1 {n++; t[n] = $4; d += $5; r += $6; x[n] = $7; y[n] = $8; b += $9; z[n] = $10; dd = $11; sc = $12; lo = $13; hi = $14; q[n] = $15; sm = $16; slo = $17; shi = $18}
+    sh tools/csvcol.sh ${out} level mode frame frame_s dev_hit_rate ram_hit_rate measured_over_model measured_over_disk_model fetched_bytes measured_over_scatter_model dd_mb_s scatter_mb_s dd_min_mb_s dd_max_mb_s measured_over_same_dd dd_same_mb_s dd_same_min_mb_s dd_same_max_mb_s measured_over_pipelined |
+      awk -F, -v L="$L" -v m="$mode" '$1 == L && $2 == m && $3 >= 1 {n++; t[n] = $4; d += $5; r += $6; x[n] = $7; y[n] = $8; b += $9; z[n] = $10; dd = $11; sc = $12; lo = $13; hi = $14; q[n] = $15; sm = $16; slo = $17; shi = $18; pp[n] = $19}
         function med(a, n,   i, j, v) { for (i = 2; i <= n; i++) { v = a[i]; for (j = i - 1; j >= 1 && a[j] > v; j--) a[j + 1] = a[j]; a[j + 1] = v } return n % 2 ? a[(n + 1) / 2] : (a[n / 2] + a[n / 2 + 1]) / 2 }
-        END { if (!n) exit; mt = med(t, n); printf "level %s prefetch/readahead %s: steady frame median %.3f s (%d frames), device hits %.2f, RAM hits %.2f, fetched %.2f GB/frame, measured/model %.2f, measured/disk-bound %.2f (B_dd %s MB/s, samples %s-%s), measured/scatter-bound %.2f (B_sc %s MB/s), measured/same-size dd %.2f (B_same %s MB/s, samples %s-%s)%s\n",
-          L, m, mt, n, d / n, r / n, b / n / 1e9, med(x, n), med(y, n), dd, lo, hi, med(z, n), sc, med(q, n), sm, slo, shi,
+        END { if (!n) exit; mt = med(t, n); printf "level %s prefetch/readahead %s: steady frame median %.3f s (%d frames), device hits %.2f, RAM hits %.2f, fetched %.2f GB/frame, measured/model %.2f (pipelined %.2f), measured/disk-bound %.2f (B_dd %s MB/s, samples %s-%s), measured/scatter-bound %.2f (B_sc %s MB/s), measured/same-size dd %.2f (B_same %s MB/s, samples %s-%s)%s\n",
+          L, m, mt, n, d / n, r / n, b / n / 1e9, med(x, n), med(pp, n), med(y, n), dd, lo, hi, med(z, n), sc, med(q, n), sm, slo, shi,
           L == 5 ? sprintf("; 2.44 s / this = %.2fx (goal >= 3)", 2.44 / mt) : "" }'
   done
 done

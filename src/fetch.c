@@ -7,9 +7,10 @@
  * (with direct reads on, fetcher_set_direct) a handle of a read on the
  * reader's threads.  A direct read takes with it, in one request, a run of
  * the bricks beside it in its shard's file that the list draws soon
- * (gather_run): they wait in `ahead` until drawn.  acquire() of such a brick waits for it (usually long done) and
- * tops the pipeline up again, so the network and the disk work while the
- * kernel draws.  A read always ends in its wait; only Gets are parked.
+ * (gather_run): they wait in `ahead` until drawn.  acquire() of such a
+ * brick waits for it (usually long done) and tops the pipeline up again,
+ * so the network and the disk work while the kernel draws.  A read always
+ * ends in its wait; only Gets are parked.
  *
  * Damaged bricks (fetch.h): `stand`, allocated at the first one, holds per
  * brick NOT_DAMAGED or the brick drawn instead (an ancestor id, or -1).

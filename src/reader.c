@@ -46,10 +46,10 @@ struct reader {
 
 /* A bounce buffer of size bytes (rounded up to HUGE), on huge pages where
  * the kernel gives them (MADV_HUGEPAGE; transparent huge pages are
- * "madvise" on this VM).  Why: a direct read becomes one request of the
- * disk's per segment of contiguous memory, at most max_segments (254 on
- * this VM's virtio disk) of them: on 4 KiB pages a request holds about
- * 1 MiB, so a run of 4 MiB went to the disk as four. */
+ * "madvise" on this VM).  Why: the disk takes at most max_segments (254
+ * on this VM's virtio disk) pieces of contiguous memory a request, so on
+ * 4 KiB pages a direct read goes out in requests of about 1 MiB, and a
+ * run of 4 MiB as four. */
 #define HUGE ((size_t)2 << 20)
 static void *bounce_alloc(size_t size)
 {
@@ -110,7 +110,8 @@ static void *read_thread(void *arg)
             store_read_run_direct(r->s, ids, n, bufs, bounce, r->bounce_size, brick_done, &run);
         else
             for (int k = 0; k < n; k++)
-                brick_done(&run, k, store_read_brick(r->s, ids[k], bufs[k], r->slot[run.slot[k]].size));
+                brick_done(&run, k,
+                           store_read_brick(r->s, ids[k], bufs[k], r->slot[run.slot[k]].size));
         pthread_mutex_lock(&r->mu);
         for (int k = 0; k < n; k++)
             r->slot[run.slot[k]].state = DONE;

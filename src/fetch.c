@@ -828,7 +828,8 @@ static int cmp_file_key(const void *a, const void *b)
     return x->offset < y->offset ? -1 : x->offset > y->offset;
 }
 
-/* file_prev, file_next and lpos (the fetcher's comment), for runs. */
+/* file_prev, file_next and lpos (the fetcher's comment), for runs; lpos
+ * fills with the next list (fetcher_set_direct has just ended this one). */
 static int link_files(struct fetcher *f)
 {
     int64_t n = store_layout(f->s)->nbricks, nk = 0;
@@ -850,8 +851,6 @@ static int link_files(struct fetcher *f)
         if (b->shard != STORE_REPLICATED)
             k[nk++] = (struct file_key){b->shard, i, b->offset};
     }
-    for (int64_t i = 0; i < f->nlist; i++)
-        f->lpos[f->list[i]] = i;
     qsort(k, (size_t)nk, sizeof *k, cmp_file_key);
     for (int64_t i = 1; i < nk; i++)
         if (k[i].shard == k[i - 1].shard &&

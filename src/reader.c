@@ -44,17 +44,17 @@ struct reader {
     size_t bounce_size;                 /* each worker's, for direct reads */
 };
 
-/* A bounce buffer of size bytes (rounded up to HUGE), on huge pages where
+/* A bounce buffer of size bytes (rounded up to BOUNCE_ALIGN), on huge pages where
  * the kernel gives them (MADV_HUGEPAGE; transparent huge pages are
  * "madvise" on this VM).  Why: the disk takes at most max_segments (254
  * on this VM's virtio disk) pieces of contiguous memory a request, so on
  * 4 KiB pages a direct read goes out in requests of about 1 MiB, and a
  * run of 4 MiB as four. */
-#define HUGE ((size_t)2 << 20)
+#define BOUNCE_ALIGN ((size_t)2 << 20)   /* a huge page */
 static void *bounce_alloc(size_t size)
 {
-    size = (size + HUGE - 1) / HUGE * HUGE;
-    void *p = aligned_alloc(HUGE, size);
+    size = (size + BOUNCE_ALIGN - 1) / BOUNCE_ALIGN * BOUNCE_ALIGN;
+    void *p = aligned_alloc(BOUNCE_ALIGN, size);
     if (p)
         (void)madvise(p, size, MADV_HUGEPAGE);   /* refused: small pages */
     return p;

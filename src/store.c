@@ -954,10 +954,9 @@ void store_read_run_direct(struct store *s, const int64_t *ids, int n, void *con
                            void (*done)(void *ctx, int i, int rc), void *ctx)
 {
     uint64_t len = n > 1 ? run_bytes(s, ids, n) : 0;
+    const struct store_brick *b0 = store_brick(s, ids[0]);
     const char *p = NULL;
-    int rc = len ? pread_direct(s, store_brick(s, ids[0])->shard, store_brick(s, ids[0])->offset,
-                                len, bounce, bounce_size, &p)
-                 : 1;
+    int rc = len ? pread_direct(s, b0->shard, b0->offset, len, bounce, bounce_size, &p) : 1;
     for (int i = 0; i < n; i++) {
         const struct store_brick *b = store_brick(s, ids[i]);
         if (rc > 0) {               /* brick by brick, as store_read_brick_direct */

@@ -533,16 +533,19 @@ static void test_reader_runs(void **state)
     assert_non_null(s);
     const struct oct_level *lv = &store_layout(s)->level[store_layout(s)->nlevels - 1];
     int64_t run[3], apart[3];
-    int nr = 0, na = 0;
+    int nr = 0, na = 0, seen1 = 0;
     for (int64_t i = 0; i < lv->count; i++) {
         const struct store_brick *b = store_brick(s, lv->first + i);
         if (b->shard == 0 && nr < 3)
             run[nr++] = lv->first + i;
-        else if (b->shard == 1 && na < 3 && i % 2 == 0)
+        else if (b->shard == 1 && na < 3 && seen1++ % 2 == 0)   /* every other one */
             apart[na++] = lv->first + i;
     }
     assert_int_equal(nr, 3);
     assert_int_equal(na, 3);
+    for (int k = 1; k < 3; k++)   /* not neighbours in the file */
+        assert_true(store_brick(s, apart[k])->offset >
+                    store_brick(s, apart[k - 1])->offset + store_brick(s, apart[k - 1])->size);
     size_t size[3], bytes = 0;
     for (int k = 0; k < 3; k++) {
         size[k] = (size_t)store_brick(s, run[k])->size;
